@@ -7,3 +7,7 @@ Importing the package registers the batched CartPole and its variants with gymna
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+from symreward.envs.registration import register_gymnasium_envs as _register_gymnasium_envs
+
+_register_gymnasium_envs()

@@ -1,0 +1,31 @@
+"""Batched CartPole (+ the thesis's variants) and its gymnasium front ends.
+
+``CartPoleParams``, ``VARIANTS`` and ``resolve_env`` import without torch; ``BatchedCartPole``
+and ``StepResult`` load ``symreward.envs.cartpole`` (torch) on first access.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from symreward.envs.params import BASE_VARIANT, VARIANTS, CartPoleParams, resolve_env, variant_env_id
+
+__all__ = [
+    "BASE_VARIANT",
+    "VARIANTS",
+    "BatchedCartPole",
+    "CartPoleParams",
+    "StepResult",
+    "resolve_env",
+    "variant_env_id",
+]
+
+_LAZY = {"BatchedCartPole", "StepResult"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from symreward.envs import cartpole
+
+        return getattr(cartpole, name)
+    raise AttributeError(f"module 'symreward.envs' has no attribute {name!r}")
