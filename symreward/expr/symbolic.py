@@ -1,0 +1,320 @@
+"""sympy conversion and time-boxed simplification.
+
+Trees map node by node onto sympy objects (``sympify`` is never used). ``sympy.simplify`` can run
+for a very long time, so :func:`simplify_tree` runs it in a forked child process that is killed
+at the deadline. sympy treats ``div``/``pow`` as plain division/power, which differ from the
+protected operators near 0 and on overflow, so a simplified form is kept only when, read back as
+a tree, it gives the same outputs as the original on fixed probe states.
+sympy is imported inside functions so ``import symreward.expr`` stays light.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
+import numpy as np
+
+from .errors import ExprError
+from .evaluate import evaluate_numpy
+from .parser import parse_expr
+from .primitives import MAX_ABS
+from .printing import format_number, to_infix, to_latex, to_prefix
+from .pset import ACTION_NAME, make_pset
+from .tree import fold, tree_depth, tree_size, variables_used
+
+if TYPE_CHECKING:
+    import sympy
+
+N_PROBES: int = 256
+PROBE_SEED: int = 20_260_101
+#: Half-widths of the uniform probe ranges (CartPole termination bounds, typical velocities).
+PROBE_SCALE: Mapping[str, float] = MappingProxyType({"x": 2.4, "v": 3.0, "theta": 0.2095, "omega": 3.5})
+DEFAULT_SCALE: float = 2.0
+RTOL: float = 1e-6
+ATOL: float = 1e-9
+
+
+@dataclass(frozen=True)
+class SimplifiedExpr:
+    """Display forms of a tree and its simplification.
+
+    ``simplified`` is the infix text of the simplified form (readable by ``parse_expr``), or None
+    when simplification timed out, failed, produced something outside the expression language, or
+    disagreed with the tree on the probe states. ``latex`` is the simplified form's LaTeX when
+    kept, otherwise the tree's own LaTeX. ``status``: "ok", "timeout", "disagrees",
+    "unsupported" or "error".
+    """
+
+    prefix: str
+    infix: str
+    size: int
+    depth: int
+    simplified: str | None
+    latex: str
+    agrees: bool
+    simplified_prefix: str | None = None
+    status: str = "ok"
+
+
+def to_sympy(tree: Sequence[object], *, evaluate: bool = False) -> "sympy.Expr":
+    """The tree as a sympy expression (variables are real symbols; div -> a/b, pow -> a**b).
+
+    With ``evaluate=False`` (default) the expression mirrors the tree node for node and nothing
+    is computed, so any tree converts instantly. ``evaluate=True`` lets sympy canonicalise while
+    building, which can be slow on adversarial trees (``9**9**9``); use :func:`simplify_tree`.
+    """
+    import sympy
+
+    ev = evaluate
+
+    def leaf(kind: str, value: Any) -> sympy.Expr:
+        if kind == "var":
+            return sympy.Symbol(str(value), real=True)
+        return sympy.Integer(value) if isinstance(value, int) else sympy.Float(float(value))
+
+    def op(name: str, ch: list[sympy.Expr]) -> sympy.Expr:
+        if name == "add":
+            return sympy.Add(ch[0], ch[1], evaluate=ev)
+        if name == "sub":
+            return sympy.Add(ch[0], sympy.Mul(sympy.Integer(-1), ch[1], evaluate=ev), evaluate=ev)
+        if name == "mul":
+            return sympy.Mul(ch[0], ch[1], evaluate=ev)
+        if name == "div":
+            return sympy.Mul(ch[0], sympy.Pow(ch[1], sympy.Integer(-1), evaluate=ev), evaluate=ev)
+        if name == "pow":
+            return sympy.Pow(ch[0], ch[1], evaluate=ev)
+        if name == "neg":
+            return sympy.Mul(sympy.Integer(-1), ch[0], evaluate=ev)
+        return sympy.Abs(ch[0], evaluate=ev)
+
+    return fold(tree, leaf, op)
+
+
+class _Unsupported(Exception):
+    pass
+
+
+def sympy_to_prefix(expr: "sympy.Basic", variables: Sequence[str]) -> str:
+    """Write a sympy expression back in DEAP prefix form, using only our primitives.
+
+    Raises ``_Unsupported`` for anything outside the language (Piecewise, sign, zoo, ...).
+    """
+    import sympy
+
+    allowed = set(variables)
+
+    def num(value: float | int) -> str:
+        if not np.isfinite(value) or abs(value) > MAX_ABS:
+            raise _Unsupported(f"constant {value!r}")
+        return format_number(value)
+
+    def product(items: list[str]) -> str:
+        out = items[0]
+        for it in items[1:]:
+            out = f"mul({out}, {it})"
+        return out
+
+    def conv(e: sympy.Basic) -> str:
+        if e.is_Symbol:
+            if e.name not in allowed:
+                raise _Unsupported(f"symbol {e.name}")
+            return e.name
+        if e.is_Integer:
+            return num(int(e))
+        if e.is_Rational:
+            return f"div({num(int(e.p))}, {num(int(e.q))})"
+        if e.is_Float or isinstance(e, sympy.NumberSymbol):
+            return num(float(e))
+        if e.is_Add:
+            # constants first, then positive terms, then negative ones: "1 - a - b"
+            terms = sorted(e.as_ordered_terms(),
+                           key=lambda t: (bool(t.could_extract_minus_sign()), not t.is_number))
+            out = conv(terms[0])
+            for t in terms[1:]:
+                if t.could_extract_minus_sign():
+                    out = f"sub({out}, {conv(-t)})"
+                else:
+                    out = f"add({out}, {conv(t)})"
+            return out
+        if e.is_Mul:
+            coeff, factors = e.as_coeff_mul()
+            negative = coeff.is_negative
+            coeff = -coeff if negative else coeff
+            num_items: list[str] = []
+            den_items: list[str] = []
+            if coeff != 1:
+                if coeff.is_Rational and not coeff.is_Integer:
+                    if coeff.p != 1:
+                        num_items.append(num(int(coeff.p)))
+                    den_items.append(num(int(coeff.q)))
+                else:
+                    num_items.append(conv(coeff))
+            for f in factors:
+                if f.is_Pow and f.exp.is_number and f.exp.is_negative:
+                    den_items.append(conv(sympy.Pow(f.base, -f.exp)))
+                else:
+                    num_items.append(conv(f))
+            out = product(num_items) if num_items else "1"
+            if den_items:
+                out = f"div({out}, {product(den_items)})"
+            return f"neg({out})" if negative else out
+        if e.is_Pow:
+            base, exp = e.as_base_exp()
+            if exp.is_number and exp.is_negative:
+                inner = conv(base) if exp == -1 else conv(sympy.Pow(base, -exp))
+                return f"div(1, {inner})"
+            return f"pow({conv(base)}, {conv(exp)})"
+        if isinstance(e, sympy.Abs):
+            return f"abs({conv(e.args[0])})"
+        raise _Unsupported(type(e).__name__)
+
+    return conv(expr)
+
+
+def _pset_for(variables: Sequence[str]):
+    states = [v for v in variables if v != ACTION_NAME]
+    return make_pset(states, with_action=ACTION_NAME in variables)
+
+
+def _simplify_job(prefix: str, variables: list[str]) -> dict[str, Any]:
+    """Runs in the child: parse, simplify, write back. Returns a JSON-able dict."""
+    import sympy
+
+    tree = parse_expr(prefix, _pset_for(variables))
+    simp = sympy.simplify(to_sympy(tree, evaluate=True))
+    try:
+        out = sympy_to_prefix(simp, variables)
+    except _Unsupported as exc:
+        return {"status": "unsupported", "detail": str(exc)}
+    return {"status": "ok", "prefix": out, "latex": sympy.latex(simp)}
+
+
+def _child_write(fd: int, prefix: str, variables: list[str]) -> None:
+    try:
+        result = _simplify_job(prefix, variables)
+    except BaseException as exc:  # noqa: BLE001 - report any failure to the parent
+        result = {"status": "error", "detail": f"{type(exc).__name__}: {exc}"[:500]}
+    data = json.dumps(result).encode()
+    while data:
+        data = data[os.write(fd, data):]
+
+
+def _run_forked(prefix: str, variables: list[str], timeout_s: float) -> dict[str, Any] | None:
+    """Run the job in a forked child; None on timeout (the child is killed)."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child
+        try:
+            os.close(r)
+            _child_write(w, prefix, variables)
+        finally:
+            os._exit(0)
+    os.close(w)
+    chunks: list[bytes] = []
+    finished = False
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([r], [], [], remaining)[0]:
+                break
+            chunk = os.read(r, 1 << 16)
+            if not chunk:
+                finished = True
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(r)
+        if not finished:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        os.waitpid(pid, 0)
+    if not finished:
+        return None
+    try:
+        return json.loads(b"".join(chunks))
+    except ValueError:
+        return {"status": "error", "detail": "bad reply from child"}
+
+
+def _worker_main() -> None:  # pragma: no cover - used where os.fork is missing
+    job = json.loads(sys.stdin.read())
+    try:
+        result = _simplify_job(job["prefix"], job["variables"])
+    except BaseException as exc:  # noqa: BLE001
+        result = {"status": "error", "detail": f"{type(exc).__name__}: {exc}"[:500]}
+    sys.stdout.write(json.dumps(result))
+
+
+def _run_subprocess(prefix: str, variables: list[str], timeout_s: float) -> dict[str, Any] | None:  # pragma: no cover
+    code = "from symreward.expr.symbolic import _worker_main; _worker_main()"
+    try:
+        done = subprocess.run([sys.executable, "-c", code], input=json.dumps(
+            {"prefix": prefix, "variables": variables}), capture_output=True, text=True,
+            timeout=timeout_s, check=False)
+    except subprocess.TimeoutExpired:
+        return None
+    try:
+        return json.loads(done.stdout)
+    except ValueError:
+        return {"status": "error", "detail": done.stderr[-500:]}
+
+
+def probe_states(variables: Sequence[str], *, n: int = N_PROBES) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed probe set: states (n, len(state vars)) uniform per variable, actions (n,) in {0, 1}."""
+    rng = np.random.default_rng(PROBE_SEED)
+    names = [v for v in variables if v != ACTION_NAME]
+    cols = [rng.uniform(-1.0, 1.0, n) * PROBE_SCALE.get(v, DEFAULT_SCALE) for v in names]
+    states = np.stack(cols, axis=1) if cols else np.zeros((n, 0))
+    return states, rng.integers(0, 2, n).astype(np.float64)
+
+
+def trees_agree(a: Sequence[object], b: Sequence[object], variables: Sequence[str]) -> bool:
+    """Whether two trees give the same outputs (rtol 1e-6) on the probe states."""
+    pset = _pset_for(variables)
+    states, actions = probe_states(variables)
+    ya = evaluate_numpy(a, states, actions, pset=pset)
+    yb = evaluate_numpy(b, states, actions, pset=pset)
+    return bool(np.allclose(ya, yb, rtol=RTOL, atol=ATOL))
+
+
+def simplify_tree(tree: Sequence[object], *, timeout_s: float = 2.0) -> SimplifiedExpr:
+    """Simplify with sympy under a hard time limit; keep the result only if it agrees.
+
+    The child process doing the work is killed after ``timeout_s`` seconds.
+    """
+    prefix, infix = to_prefix(tree), to_infix(tree)
+    size, depth = tree_size(tree), tree_depth(tree)
+    variables = list(variables_used(tree))
+    base = dict(prefix=prefix, infix=infix, size=size, depth=depth)
+
+    def fallback(status: str) -> SimplifiedExpr:
+        return SimplifiedExpr(**base, simplified=None, latex=to_latex(tree), agrees=False, status=status)
+
+    import sympy  # noqa: F401 - imported once here so forked children start with it loaded
+
+    runner = _run_forked if hasattr(os, "fork") else _run_subprocess
+    reply = runner(prefix, variables, float(timeout_s))
+    if reply is None:
+        return fallback("timeout")
+    if reply.get("status") != "ok":
+        return fallback(str(reply.get("status", "error")))
+    try:
+        simple = parse_expr(reply["prefix"], _pset_for(variables))
+    except ExprError:
+        return fallback("unsupported")
+    if not trees_agree(tree, simple, variables):
+        return fallback("disagrees")
+    return SimplifiedExpr(**base, simplified=to_infix(simple), latex=str(reply["latex"]), agrees=True,
+                          simplified_prefix=to_prefix(simple), status="ok")
