@@ -1,0 +1,192 @@
+"""``symreward analyze`` and ``symreward inspect``: read a store, print tables, export.
+
+Only option parsing and printing live here; the work is in the other ``analysis`` modules,
+imported inside the commands so that ``symreward --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+from collections.abc import Callable, Iterator
+
+import click
+
+_DB = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+def _open(db: Path) -> Any:
+    from analysis.errors import AnalysisError
+    from analysis.load import open_store
+
+    try:
+        return open_store(db)
+    except AnalysisError as exc:
+        raise click.BadParameter(str(exc), param_hint="'DB'") from None
+
+
+@contextlib.contextmanager
+def _progress_bar(what: str) -> Iterator[Callable[[int, int], None] | None]:
+    """A tqdm bar on stderr fed with (done, total), only when stdout is a terminal."""
+    if not sys.stdout.isatty():
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(desc=what, file=sys.stderr, leave=False, unit="")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    try:
+        yield update
+    finally:
+        bar.close()
+
+
+def _print_tables(frames: dict[str, Any]) -> None:
+    import pandas as pd
+
+    with pd.option_context("display.max_colwidth", 70, "display.width", 220,
+                           "display.max_columns", 40, "display.float_format", "{:.4g}".format):
+        for name, frame in frames.items():
+            empty = [c for c in frame.columns if frame[c].isna().all()]
+            frame = frame.astype({c: object for c in empty}).fillna({c: "--" for c in empty})
+            click.echo(f"\n== {name.replace('_', ' ')} ==")
+            click.echo(frame.to_string(index=False))
+
+
+@click.command("analyze")
+@click.argument("db", type=_DB)
+@click.option("--stats", "with_stats", is_flag=True,
+              help="Bootstrap CIs, tests across groups (Mann-Whitney + Holm, A12, log-rank) "
+                   "and speedups.")
+@click.option("--latex", "latex_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Write every table as a booktabs LaTeX file into this directory.")
+@click.option("--figures", "figures_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Write PNG figures into this directory.")
+@click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON instead.")
+@click.option("--best", "n_best", type=click.IntRange(min=1), default=10, show_default=True,
+              help="Best distinct expressions to list.")
+@click.option("--clusters", "n_clusters", type=click.IntRange(min=1), default=5,
+              show_default=True, help="Clusters per clustering method.")
+@click.option("--cluster-max", type=click.IntRange(min=1), default=60, show_default=True,
+              help="Best distinct expressions that are clustered (edit distance is quadratic).")
+@click.option("--simplify/--no-simplify", default=True, show_default=True,
+              help="Simplify the expressions shown with sympy.")
+@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0.1), default=2.0,
+              show_default=True, help="Seconds sympy may spend simplifying one expression.")
+@click.option("--semantic/--no-semantic", default=True, show_default=True,
+              help="Semantic diversity per generation (evaluates every distinct tree on the "
+                   "probe states, about 1 ms each).")
+@click.option("--resamples", "n_resamples", type=click.IntRange(min=100), default=2000,
+              show_default=True, help="Bootstrap resamples.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap seed.")
+def analyze(
+    db: Path, with_stats: bool, latex_dir: Path | None, figures_dir: Path | None, as_json: bool,
+    n_best: int, n_clusters: int, cluster_max: int, simplify: bool, timeout_s: float,
+    semantic: bool, n_resamples: int, seed: int,
+) -> None:
+    """Analyse the store DB: best expressions, clusters, diversity, bloat and, with --stats,
+    comparisons between groups (runs.group_label)."""
+    from analysis.exports import write_figures, write_latex
+    from analysis.report import build_report, tables
+
+    store = _open(db)
+    with _progress_bar("generations") as progress:
+        report = build_report(store, with_stats=with_stats, n_best=n_best,
+                              n_clusters=n_clusters, cluster_max=cluster_max, simplify=simplify,
+                              timeout_s=timeout_s, semantic=semantic, n_resamples=n_resamples,
+                              seed=seed, progress=progress)
+    files: list[str] = []
+    if latex_dir is not None:
+        files += [str(p) for p in write_latex(report, latex_dir)]
+    if figures_dir is not None:
+        files += [str(p) for p in write_figures(store, report, figures_dir, seed=seed)]
+    report["files"] = files
+    if as_json:
+        click.echo(json.dumps(report, indent=2, allow_nan=False))
+        return
+    info = report["store"]
+    click.echo(f"{info['path']}: {info['n_runs']} runs, {info['n_evaluations']} evaluations, "
+               f"{info['n_trainings']} trainings, groups: "
+               + ", ".join(g["group"] for g in report["groups"]))
+    _print_tables(tables(report))
+    for warning in report["warnings"]:
+        click.echo(f"warning: {warning}", err=True)
+    if files:
+        click.echo(f"\nwrote {len(files)} files:")
+        for f in files:
+            click.echo(f"  {f}")
+
+
+@click.command("inspect")
+@click.argument("db", type=_DB)
+@click.option("--best", "n_best", type=click.IntRange(min=1), default=10, show_default=True,
+              help="How many of the best distinct expressions.")
+@click.option("--run", "run_id", type=int, help="Only this run (runs.run_id).")
+@click.option("--group", type=str, help="Only this group (runs.group_label).")
+@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0.1), default=2.0,
+              show_default=True, help="Seconds sympy may spend simplifying one expression.")
+@click.option("--simplify/--no-simplify", default=True, show_default=True,
+              help="Simplify the expressions with sympy.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+def inspect_cmd(
+    db: Path, n_best: int, run_id: int | None, group: str | None, timeout_s: float,
+    simplify: bool, as_json: bool,
+) -> None:
+    """The best distinct expressions in the store DB: raw and simplified forms, fitness and its
+    components, and origin (run, generation, parents, operator)."""
+    from analysis.expressions import COMPONENT_ORDER, best_distinct, select_evaluations, with_forms
+    from analysis.report import to_jsonable
+
+    store = _open(db)
+    runs = [int(r) for r in store.runs["run_id"]]
+    if run_id is not None and run_id not in runs:
+        raise click.BadParameter(f"no run {run_id} in {db} (runs: {_short(runs)})",
+                                 param_hint="'--run'")
+    groups = list(dict.fromkeys(map(str, store.runs["group_label"])))
+    if group is not None and group not in groups:
+        raise click.BadParameter(f"no group {group!r} in {db} (groups: {_short(groups)})",
+                                 param_hint="'--group'")
+    selected = select_evaluations(store.evaluations, run=run_id, group=group)
+    best = with_forms(best_distinct(selected, n=n_best), timeout_s=timeout_s, simplify=simplify)
+    records = to_jsonable(best.to_dict(orient="records"))
+    if as_json:
+        click.echo(json.dumps({"store": str(db), "run": run_id, "group": group,
+                               "n_evaluations": int(len(selected)), "best": records},
+                              indent=2, allow_nan=False))
+        return
+    if not records:
+        click.echo(f"{db}: no evaluations" + (" match the selection" if len(store.evaluations)
+                                              else " stored yet"))
+        return
+    click.echo(f"{db}: {len(selected)} evaluations, best {len(records)} distinct expressions")
+    for r in records:
+        parts = [f"{k} {r[k]:.4g}" for k in COMPONENT_ORDER if isinstance(r.get(k), float)]
+        click.echo(f"\n#{r['rank']}  fitness {r['fitness']:.4g}"
+                   + (f"  ({', '.join(parts)})" if parts else ""))
+        click.echo(f"    raw:        {r['expr']}")
+        if r.get("infix"):
+            click.echo(f"    infix:      {r['infix']}")
+        simplified = r.get("simplified") or f"(not simplified: {r.get('status')})"
+        click.echo(f"    simplified: {simplified}")
+        if r.get("latex"):
+            click.echo(f"    latex:      {r['latex']}")
+        click.echo(f"    size {r['size']}, depth {r['depth']}; run {r['run_id']} "
+                   f"(group {r['group_label']}), generation {r['generation']}, index {r['idx']}, "
+                   f"operator {r['operator']}, parents {r['parents']}; "
+                   f"{r['n_evaluations']} evaluations of this key, first in generation "
+                   f"{r['first_generation']}")
+        if r.get("error"):
+            click.echo(f"    note: {r['error']}")
+
+
+def _short(items: list[Any], limit: int = 20) -> str:
+    text = ", ".join(map(str, items[:limit]))
+    return text + (", ..." if len(items) > limit else "") if items else "none"

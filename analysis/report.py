@@ -1,0 +1,449 @@
+"""Assemble everything the analysis knows about a store into one JSON-able dict.
+
+Every table the commands print or export is built from this dict (:func:`tables`), so ``--json``
+holds every number a table shows. Sections:
+
+- ``store``: path, schema version, counts, runs still being written;
+- ``runs`` and ``groups``: one record per run / group label;
+- ``best_expressions``: the best distinct expressions with forms, components and origin;
+- ``clusters``: ``behaviour`` and ``structure``, each a list of clusters;
+- ``diversity``: one record per (run, generation); ``diversity_by_group``: the mean over the
+  runs of each group per generation;
+- ``evolution``: best-of-run fitness per group, a summary per group, comparisons per family;
+- ``training``: convergence, final performance and learning-curve area per group, comparisons
+  per family;
+- ``warnings``: sections that could not be computed, and why.
+
+Groups come from ``runs.group_label``. A *family* is the set of groups whose labels agree up to
+the last ``/`` or ``-`` (``A1-0``, ``A1-1`` -> ``A1``; ``C/HighGravity/none``,
+``C/HighGravity/shaped`` -> ``C/HighGravity``); groups are only compared within a family, and
+Holm's correction runs over each family's comparisons of one measure.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+from collections.abc import Callable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from analysis import clustering, curves, diversity, expressions, stats
+from analysis.errors import AnalysisError
+from analysis.load import Store
+
+#: Last components of group labels that name an unshaped baseline (the speedup's denominator).
+BASELINE_NAMES = ("none", "baseline", "unshaped", "noshaping")
+
+
+def family_of(label: str) -> str:
+    """The family of a group label: the label without its last ``/``- or ``-``-separated part."""
+    cut = max(label.rfind("/"), label.rfind("-"))
+    return label[:cut] if cut > 0 else label
+
+
+def families(labels: list[str]) -> dict[str, list[str]]:
+    """family -> its group labels, both in first-seen order."""
+    out: dict[str, list[str]] = {}
+    for label in labels:
+        out.setdefault(family_of(label), []).append(label)
+    return out
+
+
+def is_baseline(label: str) -> bool:
+    """Whether a group label names an unshaped baseline (last part in BASELINE_NAMES)."""
+    last = re.split(r"[/-]", label)[-1].lower()
+    return last in BASELINE_NAMES
+
+
+def to_jsonable(value: Any) -> Any:
+    """Plain JSON types: numpy scalars/arrays unwrapped, NaN -> None, +-inf -> "inf"/"-inf"."""
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray, pd.Series)):
+        return [to_jsonable(v) for v in list(value)]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if math.isnan(v):
+            return None
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return v
+    if value is None or isinstance(value, str):
+        return value
+    if value is pd.NA or value is pd.NaT:
+        return None
+    return str(value)
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    return [{str(k): v for k, v in row.items()} for row in frame.to_dict(orient="records")]
+
+
+# --------------------------------------------------------------------------------------- parts
+def _runs_section(store: Store) -> list[dict[str, Any]]:
+    ev, tr, gen = store.evaluations, store.trainings, store.generations
+    out = []
+    for _, r in store.runs.iterrows():
+        run_id = int(r["run_id"])
+        mine = ev[ev["run_id"] == run_id]
+        out.append({
+            "run_id": run_id, "kind": str(r["kind"]), "group": str(r["group_label"]),
+            "algo": str(r["algo"]), "env": str(r["env"]), "seed": int(r["seed"]),
+            "status": str(r["status"]), "n_evaluations": int(len(mine)),
+            "n_generations": int((gen["run_id"] == run_id).sum()),
+            "best_fitness": float(mine["fitness"].max()) if len(mine) else math.nan,
+            "n_trainings": int((tr["run_id"] == run_id).sum()),
+        })
+    return out
+
+
+def _groups_section(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for r in runs:
+        g = out.setdefault(r["group"], {
+            "group": r["group"], "family": family_of(r["group"]), "kinds": [], "n_runs": 0,
+            "n_evaluations": 0, "n_trainings": 0, "best_fitness": math.nan,
+        })
+        if r["kind"] not in g["kinds"]:
+            g["kinds"].append(r["kind"])
+        g["n_runs"] += 1
+        g["n_evaluations"] += r["n_evaluations"]
+        g["n_trainings"] += r["n_trainings"]
+        if not math.isnan(r["best_fitness"]):
+            g["best_fitness"] = r["best_fitness"] if math.isnan(g["best_fitness"]) else max(
+                g["best_fitness"], r["best_fitness"])
+    for g in out.values():
+        g["kinds"] = ",".join(g["kinds"])
+    return list(out.values())
+
+
+def _clusters_section(
+    store: Store, *, n_clusters: int, cluster_max: int
+) -> dict[str, list[dict[str, Any]]]:
+    candidates = expressions.best_distinct(store.evaluations, n=cluster_max)
+    out: dict[str, list[dict[str, Any]]] = {"behaviour": [], "structure": []}
+    if candidates.empty:
+        return out
+    for by in ("behaviour", "structure"):
+        out[by] = clustering.cluster_expressions(candidates, by=by, n_clusters=n_clusters)
+    return out
+
+
+def _describe_all(
+    best: pd.DataFrame, clusters: Mapping[str, list[dict[str, Any]]], *, simplify: bool,
+    timeout_s: float,
+) -> dict[str, expressions.ExpressionInfo]:
+    """Forms of every expression the report shows, each simplified once."""
+    prefixes = list(best["expr"]) if len(best) else []
+    for rows in clusters.values():
+        for c in rows:
+            prefixes += [c["best_expr"], c["representative_expr"]]
+    return expressions.describe_many(prefixes, timeout_s=timeout_s, simplify=simplify)
+
+
+def _diversity_section(
+    store: Store, *, semantic: bool, progress: Callable[[int, int], None] | None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    table = diversity.generation_table(store.evaluations, store.generations, semantic=semantic,
+                                       progress=progress)
+    if table.empty:
+        return [], []
+    measures = [c for c in table.columns if c not in ("run_id", "group_label", "generation")]
+    by_group = table.groupby(["group_label", "generation"], sort=True)[measures].mean()
+    by_group.insert(0, "n_runs", table.groupby(["group_label", "generation"]).size())
+    return _records(table), _records(by_group.reset_index())
+
+
+def _summary(values: np.ndarray, *, with_ci: bool, n_resamples: int, seed: int) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "n": int(values.size), "median": float(np.median(values)), "mean": float(np.mean(values)),
+        "max": float(np.max(values)), "iqm": stats.iqm(values),
+    }
+    if with_ci:
+        est = stats.iqm_ci(values, n_resamples=n_resamples, seed=seed)
+        out["iqm_ci_low"], out["iqm_ci_high"] = est.ci_low, est.ci_high
+    return out
+
+
+def _compare_families(
+    samples: Mapping[str, np.ndarray], measure: str, *, alpha: float
+) -> list[dict[str, Any]]:
+    rows = []
+    for family, labels in families(list(samples)).items():
+        usable = {k: samples[k] for k in labels if len(samples[k])}
+        if len(usable) < 2:
+            continue
+        for row in stats.compare_all_pairs(usable, alpha=alpha):
+            rows.append({"family": family, "measure": measure, **row})
+    return rows
+
+
+def _evolution_section(
+    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float
+) -> dict[str, Any]:
+    ev = store.evaluations
+    if ev.empty:
+        return {"best_of_run": {}, "summary": [], "comparisons": []}
+    best_of_run: dict[str, np.ndarray] = {}
+    for label, part in ev.groupby("group_label", sort=False):
+        best_of_run[str(label)] = part.groupby("run_id")["fitness"].max().to_numpy(dtype=float)
+    summary = [
+        {"group": label, "family": family_of(label),
+         **_summary(v, with_ci=with_stats, n_resamples=n_resamples, seed=seed)}
+        for label, v in best_of_run.items()
+    ]
+    comparisons = (_compare_families(best_of_run, "best_of_run_fitness", alpha=alpha)
+                   if with_stats else [])
+    return {"best_of_run": {k: list(v) for k, v in best_of_run.items()}, "summary": summary,
+            "comparisons": comparisons}
+
+
+def training_measures(
+    trainings: pd.DataFrame, *, window: int = 100, points: int = 200
+) -> pd.DataFrame:
+    """Per training: group, times/reached for convergence, final performance, normalised AUC.
+
+    ``time`` is steps_to_threshold, or total_steps (the budget) where it was never reached.
+    ``auc`` is the mean over an even grid of the trailing ``window``-episode mean length, as a
+    fraction of 500 (:func:`analysis.curves.normalized_auc`).
+    """
+    rows = []
+    for _, t in trainings.iterrows():
+        reached = t["steps_to_threshold"] is not None and not pd.isna(t["steps_to_threshold"])
+        grid = curves.step_grid(int(t["total_steps"]), points=points)
+        curve = curves.trailing_mean_curve(t["episode_end_steps"], t["episode_lengths"],
+                                           grid=grid, window=window)
+        rows.append({
+            "training_id": int(t["training_id"]), "group": str(t["group_label"]),
+            "seed": int(t["seed"]), "budget": int(t["total_steps"]), "reached": bool(reached),
+            "time": float(t["steps_to_threshold"]) if reached else float(t["total_steps"]),
+            "final": float(t["final_mean_length"]), "auc": curves.normalized_auc(curve),
+        })
+    return pd.DataFrame(rows, columns=["training_id", "group", "seed", "budget", "reached",
+                                       "time", "final", "auc"])
+
+
+def _training_section(
+    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float
+) -> dict[str, Any]:
+    tr = store.trainings
+    empty = {"summary": [], "comparisons": [], "convergence_comparisons": []}
+    if tr.empty:
+        return empty
+    m = training_measures(tr)
+    summary = []
+    groups = list(dict.fromkeys(m["group"]))
+    for label in groups:
+        part = m[m["group"] == label]
+        rows = tr[tr["group_label"] == label]
+        entry: dict[str, Any] = {
+            "group": label, "family": family_of(label),
+            "algo": ",".join(sorted(set(map(str, rows["algo"])))),
+            "env": ",".join(sorted(set(map(str, rows["env"])))),
+            "budget": int(part["budget"].max()),
+            **stats.convergence_summary(part["time"].to_numpy(), part["reached"].to_numpy()),
+        }
+        for measure in ("final", "auc"):
+            s = _summary(part[measure].to_numpy(dtype=float), with_ci=with_stats,
+                         n_resamples=n_resamples, seed=seed)
+            entry.update({f"{measure}_{k}": v for k, v in s.items() if k != "n"})
+        summary.append(entry)
+    if not with_stats:
+        return {**empty, "summary": summary}
+    comparisons = []
+    # "time": steps to threshold with never-reached runs at the budget (a conservative MWU that
+    # complements the log-rank test below)
+    for measure in ("final", "auc", "time"):
+        samples = {g: m.loc[m["group"] == g, measure].to_numpy(dtype=float) for g in groups}
+        comparisons += _compare_families(samples, measure, alpha=alpha)
+    return {"summary": summary, "comparisons": comparisons,
+            "convergence_comparisons": _convergence_comparisons(
+                m, groups, n_resamples=n_resamples, seed=seed, alpha=alpha)}
+
+
+def _convergence_comparisons(
+    m: pd.DataFrame, groups: list[str], *, n_resamples: int, seed: int, alpha: float
+) -> list[dict[str, Any]]:
+    """Per family and pair: log-rank (Holm within the family) and speedups of new over base.
+
+    ``base`` is the group of the pair whose label names an unshaped baseline (last part in
+    BASELINE_NAMES), else the first of the pair in store order.
+    """
+    rows = []
+    for family, labels in families(groups).items():
+        part_rows = []
+        for i, a in enumerate(labels):
+            for b in labels[i + 1:]:
+                base, new = (b, a) if is_baseline(b) and not is_baseline(a) else (a, b)
+                tb = m[m["group"] == base]
+                tn = m[m["group"] == new]
+                z, p = stats.logrank(tb["time"], tb["reached"], tn["time"], tn["reached"])
+                sp = stats.speedup(tb["time"], tb["reached"], tn["time"], tn["reached"],
+                                   n_resamples=n_resamples, seed=seed)
+                row = {"family": family, "base": base, "new": new, "logrank_z": z,
+                       "logrank_p": p}
+                for name, est in sp.items():
+                    row.update({f"speedup_{name}_{k}": v for k, v in est.as_dict().items()})
+                    row[f"speedup_{name}"] = est.text()
+                part_rows.append(row)
+        if part_rows:
+            adjusted, reject = stats.holm([r["logrank_p"] for r in part_rows], alpha=alpha)
+            for r, p_adj, rej in zip(part_rows, adjusted, reject, strict=True):
+                r["logrank_p_holm"], r["logrank_reject"] = float(p_adj), bool(rej)
+            rows += part_rows
+    return rows
+
+
+# ------------------------------------------------------------------------------------- public
+def build_report(
+    store: Store, *, with_stats: bool = False, n_best: int = 10, n_clusters: int = 5,
+    cluster_max: int = 60, simplify: bool = True, timeout_s: float = 2.0,
+    semantic: bool = True, n_resamples: int = 2000, seed: int = 0, alpha: float = 0.05,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Everything about ``store`` as one JSON-able dict (see the module docstring).
+
+    Args:
+        with_stats: bootstrap CIs, tests across groups and speedups (otherwise point summaries).
+        n_best: best distinct expressions listed. n_clusters, cluster_max: clusters per method,
+            and how many of the best distinct expressions are clustered (tree edit distance is
+            quadratic in it). simplify: simplify shown expressions with sympy (else raw forms,
+            status "skipped"). timeout_s: sympy time limit per expression. semantic: compute
+            semantic diversity (evaluates every distinct tree; NaN when off). n_resamples, seed:
+            bootstrap settings. alpha: family-wise error rate for Holm's correction.
+            progress: called with (done, total) while the per-generation measures are computed.
+    """
+    warnings: list[str] = []
+
+    def guarded(name: str, fn: Callable[[], Any], default: Any) -> Any:
+        try:
+            return fn()
+        except AnalysisError as exc:
+            warnings.append(f"{name}: {exc}")
+            return default
+
+    runs = _runs_section(store)
+    best = expressions.best_distinct(store.evaluations, n=n_best)
+    clusters = guarded(
+        "clusters",
+        lambda: _clusters_section(store, n_clusters=n_clusters, cluster_max=cluster_max),
+        {"behaviour": [], "structure": []},
+    )
+    infos = _describe_all(best, clusters, simplify=simplify, timeout_s=timeout_s)
+    for rows in clusters.values():
+        for c in rows:
+            c["best"] = infos[c["best_expr"]].display
+            c["representative"] = infos[c["representative_expr"]].display
+    diversity_rows, diversity_groups = guarded(
+        "diversity", lambda: _diversity_section(store, semantic=semantic, progress=progress),
+        ([], []))
+    report: dict[str, Any] = {
+        "store": {
+            "path": str(store.path), "app": store.meta.get("app"),
+            "schema_version": store.meta.get("schema_version"), "n_runs": len(runs),
+            "n_evaluations": int(len(store.evaluations)),
+            "n_trainings": int(len(store.trainings)), "running_runs": store.running_runs,
+        },
+        "runs": runs,
+        "groups": _groups_section(runs),
+        "best_expressions": (_records(expressions.with_forms(best, infos=infos))
+                             if len(best) else []),
+        "clusters": clusters,
+        "diversity": diversity_rows,
+        "diversity_by_group": diversity_groups,
+        "evolution": _evolution_section(store, with_stats=with_stats, n_resamples=n_resamples,
+                                        seed=seed, alpha=alpha),
+        "training": _training_section(store, with_stats=with_stats, n_resamples=n_resamples,
+                                      seed=seed, alpha=alpha),
+        "settings": {"with_stats": with_stats, "n_best": n_best, "n_clusters": n_clusters,
+                     "cluster_max": cluster_max, "simplify": simplify, "timeout_s": timeout_s,
+                     "semantic": semantic,
+                     "n_resamples": n_resamples, "seed": seed, "alpha": alpha},
+    }
+    if store.running_runs:
+        warnings.append(f"runs {store.running_runs} were still running: this is a snapshot")
+    report["warnings"] = warnings
+    return to_jsonable(report)
+
+
+# ------------------------------------------------------------------------------------- tables
+def _ci_text(low: Any, high: Any) -> str:
+    if low is None or high is None:
+        return ""
+    return f"[{_num(low)}, {_num(high)}]"
+
+
+def _num(value: Any) -> str:
+    if value is None:
+        return "--"
+    if isinstance(value, str):
+        return value
+    return f"{value:.4g}"
+
+
+def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
+    """The report's tables, name -> DataFrame (only non-empty ones), every value from ``report``."""
+    out: dict[str, pd.DataFrame] = {}
+
+    def add(name: str, records: list[Mapping[str, Any]], columns: list[str],
+            rename: Mapping[str, str] | None = None) -> None:
+        if records:
+            frame = pd.DataFrame([{c: r.get(c) for c in columns} for r in records], columns=columns)
+            out[name] = frame.rename(columns=dict(rename or {}))
+
+    add("runs", report["runs"], ["run_id", "kind", "group", "algo", "env", "seed", "status",
+                                 "n_evaluations", "n_generations", "best_fitness", "n_trainings"])
+    best = report["best_expressions"]
+    comp = [c for c in expressions.COMPONENT_ORDER if best and c in best[0]]
+    add("best_expressions",
+        [{**r, "expression": r.get("simplified") or r.get("infix") or r["expr"],
+          "parents": ",".join(map(str, r["parents"]))} for r in best],
+        ["rank", "fitness", *comp, "size", "depth", "expression", "group_label", "run_id",
+         "generation", "operator", "parents"],
+        {"group_label": "group", "run_id": "run"})
+    for by in ("behaviour", "structure"):
+        add(f"clusters_{by}", report["clusters"][by],
+            ["cluster", "size", "best_fitness", "mean_fitness", "mean_within_distance", "best",
+             "representative"])
+    add("diversity", report["diversity_by_group"],
+        ["group_label", "generation", "n_runs", "pop_size", "unique_trees", "unique_keys",
+         "semantic_diversity", "fitness_entropy", "fitness_best", "fitness_mean"],
+        {"group_label": "group"})
+    add("bloat", report["diversity_by_group"],
+        ["group_label", "generation", "size_mean", "size_max", "depth_mean", "depth_max",
+         "bloat", "size_fitness_cov", "parsimony_coef"], {"group_label": "group"})
+    evo = report["evolution"]
+    add("evolution_summary",
+        [{**r, "iqm_ci": _ci_text(r.get("iqm_ci_low"), r.get("iqm_ci_high"))}
+         for r in evo["summary"]],
+        ["group", "n", "median", "iqm", "iqm_ci", "mean", "max"],
+        {"iqm_ci": "IQM 95% CI", "n": "runs"})
+    add("evolution_comparisons", evo["comparisons"],
+        ["family", "a", "b", "n_a", "n_b", "median_a", "median_b", "U", "p", "p_holm", "a12",
+         "magnitude"])
+    tr = report["training"]
+    add("training_summary",
+        [{**r, "success_ci": _ci_text(r["success_ci_low"], r["success_ci_high"]),
+          "final_ci": _ci_text(r.get("final_iqm_ci_low"), r.get("final_iqm_ci_high")),
+          "auc_ci": _ci_text(r.get("auc_iqm_ci_low"), r.get("auc_iqm_ci_high"))}
+         for r in tr["summary"]],
+        ["group", "algo", "env", "n", "successes", "success_rate", "success_ci", "km_median",
+         "ert", "final_iqm", "final_ci", "auc_iqm", "auc_ci"],
+        {"success_ci": "success 95% CI", "final_iqm": "final IQM", "final_ci": "final 95% CI",
+         "auc_iqm": "AUC IQM", "auc_ci": "AUC 95% CI", "km_median": "KM median",
+         "ert": "ERT"})
+    add("training_comparisons", tr["comparisons"],
+        ["family", "measure", "a", "b", "n_a", "n_b", "median_a", "median_b", "U", "p",
+         "p_holm", "a12", "magnitude"])
+    add("convergence_comparisons", tr["convergence_comparisons"],
+        ["family", "base", "new", "logrank_z", "logrank_p", "logrank_p_holm", "speedup_median",
+         "speedup_ert"],
+        {"speedup_median": "speedup (median) [95% CI]", "speedup_ert": "speedup (ERT) [95% CI]"})
+    return out

@@ -1,0 +1,367 @@
+"""Statistics across groups of runs: pure functions over numpy arrays.
+
+Library calls do the statistics (scipy.stats, statsmodels); only what no library offers is written
+here: the Vargha-Delaney wrapper, the expected running time (ERT, COCO) and the speedup conventions
+under censoring. Every function takes 1-D arrays of per-run values, shape (n_runs,), unless stated.
+
+Conventions for convergence: a run's time is the env step at which it first reached the threshold
+(``steps_to_threshold``); a run that never reached it is right-censored at the budget (its
+``total_steps``). Censored runs are kept in every estimate, never dropped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+from scipy import stats as st
+
+#: Vargha and Delaney's thresholds on |A12 - 0.5| (0.56, 0.64, 0.71 on A12).
+_A12_MAGNITUDES = ((0.21, "large"), (0.14, "medium"), (0.06, "small"))
+
+
+def _as_1d(values: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=float).ravel()
+    if arr.size == 0:
+        raise ValueError(f"{name} is empty")
+    return arr
+
+
+# --------------------------------------------------------------------------- two-sample comparison
+def a12(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
+    """Vargha-Delaney A12 = P(X > Y) + 0.5 P(X = Y), from scipy's U statistic for ``x``.
+
+    Args:
+        x, y: samples, shapes (n,) and (m,).
+    Returns:
+        A12 in [0, 1]; 0.5 means no effect, > 0.5 means ``x`` tends to be larger.
+    """
+    x, y = _as_1d(x, "x"), _as_1d(y, "y")
+    return float(st.mannwhitneyu(x, y, alternative="two-sided").statistic / (x.size * y.size))
+
+
+def a12_magnitude(value: float) -> str:
+    """'negligible' | 'small' | 'medium' | 'large', by Vargha and Delaney's thresholds."""
+    gap = abs(value - 0.5)
+    for bound, label in _A12_MAGNITUDES:
+        if gap >= bound - 1e-12:
+            return label
+    return "negligible"
+
+
+def mann_whitney(
+    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray
+) -> tuple[float, float]:
+    """Two-sided Mann-Whitney U test. Returns (U for ``x``, p-value).
+
+    When every value in both samples is the same the test has no information; the p-value is then
+    1.0 (scipy would give NaN), so a Holm correction over a family still works.
+    """
+    x, y = _as_1d(x, "x"), _as_1d(y, "y")
+    res = st.mannwhitneyu(x, y, alternative="two-sided")
+    p = float(res.pvalue)
+    return float(res.statistic), (1.0 if math.isnan(p) else p)
+
+
+def holm(
+    pvalues: Sequence[float] | np.ndarray, *, alpha: float = 0.05
+) -> tuple[np.ndarray, np.ndarray]:
+    """Holm-Bonferroni over one family. Returns (adjusted p, reject), both shape (k,).
+
+    Calls ``statsmodels.stats.multitest.multipletests(p, method="holm")``: its default method is
+    Holm-Sidak, not Holm.
+    """
+    from statsmodels.stats.multitest import multipletests
+
+    p = np.asarray(pvalues, dtype=float).ravel()
+    if p.size == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    reject, adjusted, _, _ = multipletests(p, alpha=alpha, method="holm")
+    return np.asarray(adjusted, dtype=float), np.asarray(reject, dtype=bool)
+
+
+def compare_all_pairs(
+    samples: Mapping[str, Sequence[float] | np.ndarray], *, alpha: float = 0.05
+) -> list[dict[str, object]]:
+    """All pairwise two-sided Mann-Whitney tests within one family, Holm-corrected together.
+
+    Args:
+        samples: group label -> values, shape (n_g,) each; pairs follow the mapping's order.
+    Returns:
+        One dict per pair (a, b): n_a, n_b, median_a, median_b, U, p, p_holm, reject (at alpha
+        after Holm), a12 (P(a > b) + 0.5 P(a = b)) and its magnitude.
+    """
+    labels = list(samples)
+    rows: list[dict[str, object]] = []
+    for a, b in itertools.combinations(labels, 2):
+        xa, xb = _as_1d(samples[a], a), _as_1d(samples[b], b)
+        u, p = mann_whitney(xa, xb)
+        effect = a12(xa, xb)
+        rows.append(
+            {
+                "a": a, "b": b, "n_a": int(xa.size), "n_b": int(xb.size),
+                "median_a": float(np.median(xa)), "median_b": float(np.median(xb)),
+                "U": u, "p": p, "a12": effect, "magnitude": a12_magnitude(effect),
+            }
+        )
+    adjusted, reject = holm([r["p"] for r in rows], alpha=alpha)
+    for row, p_adj, rej in zip(rows, adjusted, reject, strict=True):
+        row["p_holm"] = float(p_adj)
+        row["reject"] = bool(rej)
+    return rows
+
+
+# ------------------------------------------------------------------------------ success and KM
+def wilson_interval(successes: int, n: int, *, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a success rate (statsmodels ``proportion_confint``)."""
+    from statsmodels.stats.proportion import proportion_confint
+
+    if n <= 0:
+        raise ValueError("n must be positive")
+    lo, hi = proportion_confint(successes, n, alpha=1.0 - confidence, method="wilson")
+    return float(lo), float(hi)
+
+
+def censored(
+    times: Sequence[float] | np.ndarray, reached: Sequence[bool] | np.ndarray
+) -> st.CensoredData:
+    """scipy CensoredData: ``times`` (n,) where ``reached`` (n,) bool; the rest right-censored."""
+    t = _as_1d(times, "times")
+    ok = np.asarray(reached, dtype=bool).ravel()
+    if ok.shape != t.shape:
+        raise ValueError("times and reached must have the same shape")
+    return st.CensoredData(uncensored=t[ok], right=t[~ok])
+
+
+def km_median(times: Sequence[float] | np.ndarray, reached: Sequence[bool] | np.ndarray) -> float:
+    """Kaplan-Meier median time to threshold, from ``scipy.stats.ecdf`` on censored data.
+
+    The median is the smallest time t with S(t) <= 0.5. Returns inf when the survival curve never
+    falls to 0.5 (half or more of the runs censored before reaching it): the median is then only
+    known to exceed the largest observed time.
+    """
+    ok = np.asarray(reached, dtype=bool).ravel()
+    if not ok.any():
+        return math.inf
+    sf = st.ecdf(censored(times, ok)).sf
+    below = np.nonzero(sf.probabilities <= 0.5 + 1e-12)[0]
+    return float(sf.quantiles[below[0]]) if below.size else math.inf
+
+
+def logrank(
+    times_a: Sequence[float] | np.ndarray, reached_a: Sequence[bool] | np.ndarray,
+    times_b: Sequence[float] | np.ndarray, reached_b: Sequence[bool] | np.ndarray,
+) -> tuple[float, float]:
+    """Two-sided log-rank test (``scipy.stats.logrank``). Returns (z, p).
+
+    z > 0: group a reaches the threshold sooner than expected under equal hazards. When neither
+    group ever reaches it the test has no information: (0.0, 1.0).
+    """
+    ra, rb = np.asarray(reached_a, bool).ravel(), np.asarray(reached_b, bool).ravel()
+    if not ra.any() and not rb.any():
+        return 0.0, 1.0
+    res = st.logrank(censored(times_a, ra), censored(times_b, rb))
+    return float(res.statistic), float(res.pvalue)
+
+
+# ------------------------------------------------------------------------------------------ ERT
+def ert(times: Sequence[float] | np.ndarray, reached: Sequence[bool] | np.ndarray) -> float:
+    """Expected running time (COCO): steps spent by all runs / number of successful runs.
+
+    Failed runs count with the steps they used (their censoring time, the budget).
+    inf when no run succeeded.
+    """
+    t = _as_1d(times, "times")
+    ok = np.asarray(reached, dtype=bool).ravel()
+    n_ok = int(ok.sum())
+    return float(t.sum() / n_ok) if n_ok else math.inf
+
+
+# -------------------------------------------------------------------------------------- speedup
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with a bootstrap percentile CI.
+
+    The CI is NaN when an arm has a single run (nothing to resample).
+    ``bounded`` is False when censoring leaves the upper end of the CI unbounded (inf); the value
+    is then reported only as a lower bound, ``> lower_bound``. ``lower_bound`` is ``ci_low``, or
+    where that is inf too (the baseline essentially never reached the threshold), the point
+    estimate with every unreached quantity replaced by the smallest value it could have.
+    """
+
+    estimate: float
+    ci_low: float
+    ci_high: float
+    bounded: bool
+    lower_bound: float
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    def text(self, fmt: str = "{:.3g}") -> str:
+        """'2.1 [1.6, 2.9]', '2.1' without a CI, or '> 1.6' when only a lower bound is known."""
+        if not self.bounded:
+            return "> " + fmt.format(self.lower_bound)
+        if math.isnan(self.ci_low):
+            return fmt.format(self.estimate)
+        low, high = fmt.format(self.ci_low), fmt.format(self.ci_high)
+        return f"{fmt.format(self.estimate)} [{low}, {high}]"
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    # inf / inf: neither arm reached (its median, or any success) in that resample. It says
+    # nothing about which is faster, so it counts as no speedup (1).
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = num / den
+    return np.where(np.isinf(num) & np.isinf(den), 1.0, out)
+
+
+def _km_median_rows(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """KM median of every row of (B, n) times / reached; inf where undefined."""
+    return np.array([km_median(ti, oi) for ti, oi in zip(t, ok, strict=True)], dtype=float)
+
+
+def _km_median_floor(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Smallest possible KM median per row: an undefined one exceeds the largest time."""
+    m = _km_median_rows(t, ok)
+    return np.where(np.isinf(m), t.max(axis=-1), m)
+
+
+def _ert_rows(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """ERT of every row of (B, n) times / reached; inf where no run succeeded."""
+    n_ok = ok.sum(axis=-1)
+    return np.where(n_ok > 0, t.sum(axis=-1) / np.maximum(n_ok, 1), np.inf)
+
+
+def _ert_floor(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Smallest possible ERT per row: with no success yet, at least all steps spent so far."""
+    e = _ert_rows(t, ok)
+    return np.where(np.isinf(e), t.sum(axis=-1), e)
+
+
+Summary = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def _bootstrap_ratio(
+    base: tuple[np.ndarray, np.ndarray],
+    new: tuple[np.ndarray, np.ndarray],
+    summary: Summary,
+    floor: Summary,
+    *, n_resamples: int, confidence: float, seed: int,
+) -> Estimate:
+    """Ratio summary(base) / summary(new) with a two-sample percentile bootstrap CI.
+
+    scipy.stats.bootstrap resamples run indices independently within each arm (paired=False),
+    so a run's (time, reached) pair stays together.
+    """
+    (tb, ob), (tn, on) = base, new
+    point = float(_ratio(summary(tb[None], ob[None]), summary(tn[None], on[None]))[0])
+    floor_point = float(_ratio(floor(tb[None], ob[None]), summary(tn[None], on[None]))[0])
+    if tb.size < 2 or tn.size < 2:  # nothing to resample: no CI
+        finite = math.isfinite(point)
+        return Estimate(estimate=point, ci_low=math.nan, ci_high=math.nan, bounded=finite,
+                        lower_bound=point if finite else floor_point)
+
+    def statistic(ib: np.ndarray, in_: np.ndarray, axis: int = -1) -> np.ndarray:
+        # scipy calls this with (n,) index arrays for the point and (batch, n) for resamples
+        squeeze = ib.ndim == 1
+        ib, in_ = np.atleast_2d(ib).astype(np.int64), np.atleast_2d(in_).astype(np.int64)
+        out = _ratio(summary(tb[ib], ob[ib]), summary(tn[in_], on[in_]))
+        return out[0] if squeeze else out
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        res = st.bootstrap(
+            (np.arange(tb.size, dtype=float), np.arange(tn.size, dtype=float)),
+            statistic, paired=False, vectorized=True, method="percentile",
+            n_resamples=n_resamples, confidence_level=confidence, rng=np.random.default_rng(seed),
+        )
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    bounded = math.isfinite(hi) and math.isfinite(point)
+    lower = lo if math.isfinite(lo) else floor_point
+    return Estimate(estimate=point, ci_low=lo, ci_high=hi, bounded=bounded, lower_bound=lower)
+
+
+def speedup(
+    base_times: Sequence[float] | np.ndarray, base_reached: Sequence[bool] | np.ndarray,
+    new_times: Sequence[float] | np.ndarray, new_reached: Sequence[bool] | np.ndarray,
+    *, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0,
+) -> dict[str, Estimate]:
+    """How many times faster ``new`` reaches the threshold than ``base``.
+
+    Args:
+        base_times, new_times: time per run, shapes (n_base,), (n_new,); censored runs at the
+            budget.
+        base_reached, new_reached: bool, same shapes; False = right-censored.
+    Returns:
+        {"median": KM-median(base) / KM-median(new), "ert": ERT(base) / ERT(new)}, each with a
+        percentile bootstrap CI (runs resampled independently within each arm, seeded). An
+        estimate whose CI is unbounded above (e.g. the baseline's median never reached) has
+        ``bounded=False`` and is reported as the lower bound ``> lower_bound``.
+    """
+    base = (_as_1d(base_times, "base_times"), np.asarray(base_reached, bool).ravel())
+    new = (_as_1d(new_times, "new_times"), np.asarray(new_reached, bool).ravel())
+    opts = dict(n_resamples=n_resamples, confidence=confidence, seed=seed)
+    return {
+        "median": _bootstrap_ratio(base, new, _km_median_rows, _km_median_floor, **opts),
+        "ert": _bootstrap_ratio(base, new, _ert_rows, _ert_floor, **opts),
+    }
+
+
+# ----------------------------------------------------------------------------------------- IQM
+def iqm(values: Sequence[float] | np.ndarray) -> float:
+    """Interquartile mean: ``scipy.stats.trim_mean(values, 0.25)`` (rliable's aggregate_iqm)."""
+    return float(st.trim_mean(_as_1d(values, "values"), 0.25))
+
+
+def iqm_ci(
+    values: Sequence[float] | np.ndarray, *, n_resamples: int = 2000, confidence: float = 0.95,
+    seed: int = 0,
+) -> Estimate:
+    """IQM of per-run values, shape (n_runs,), with a seeded percentile bootstrap CI.
+
+    With one run, or all values equal, the CI collapses to the point.
+    """
+    x = _as_1d(values, "values")
+    point = iqm(x)
+    if x.size < 2 or np.all(x == x[0]):
+        return Estimate(estimate=point, ci_low=point, ci_high=point, bounded=True,
+                        lower_bound=point)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = st.bootstrap(
+            (x,), lambda s, axis=-1: st.trim_mean(s, 0.25, axis=axis), vectorized=True,
+            method="percentile", n_resamples=n_resamples, confidence_level=confidence,
+            rng=np.random.default_rng(seed),
+        )
+    return Estimate(
+        estimate=point, ci_low=float(res.confidence_interval.low),
+        ci_high=float(res.confidence_interval.high), bounded=True,
+        lower_bound=float(res.confidence_interval.low),
+    )
+
+
+# ------------------------------------------------------------------------------- convergence
+def convergence_summary(
+    times: Sequence[float] | np.ndarray, reached: Sequence[bool] | np.ndarray, *,
+    confidence: float = 0.95,
+) -> dict[str, object]:
+    """Per-group convergence: n, successes, success rate + Wilson CI, KM median, ERT.
+
+    Args:
+        times: (n_runs,) steps to threshold, or the budget for runs that never reached it.
+        reached: (n_runs,) bool.
+    """
+    t = _as_1d(times, "times")
+    ok = np.asarray(reached, dtype=bool).ravel()
+    lo, hi = wilson_interval(int(ok.sum()), int(t.size), confidence=confidence)
+    return {
+        "n": int(t.size), "successes": int(ok.sum()), "success_rate": float(ok.mean()),
+        "success_ci_low": lo, "success_ci_high": hi,
+        "km_median": km_median(t, ok), "ert": ert(t, ok),
+    }
