@@ -1,0 +1,85 @@
+"""Canonical keys: equal keys mean "the same shaping function", so one training serves both.
+
+The key is semantic: the tree's outputs on a fixed probe set of states, rounded to 9 significant
+digits (values below 1e-9 in magnitude count as 0, so ``x - x`` and ``0`` agree), hashed. Trees
+that differ only in form (``add(x, v)`` / ``add(v, x)``, ``mul(x, 1)`` / ``x``) get the same key.
+The probe set is part of the key's definition (:data:`KEY_VERSION`) and never depends on the
+config, so keys compare across runs and stores.
+
+Training is a function of the shaping values the agent sees, so reuse is only valid between
+evaluations with the same training setup and fitness definition: :func:`evaluation_fingerprint`
+says which stored evaluations a new one may reuse.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from typing import Any
+
+import numpy as np
+
+from symreward.config import RunConfig, to_dict
+
+__all__ = ["KEY_VERSION", "probe_states", "canonical_key", "key_from_values", "evaluation_fingerprint"]
+
+KEY_VERSION = "sem1"
+_PROBE_SEED = 20_240_515
+_PROBE_COUNT = 256
+# x, v, theta, omega: the region CartPole visits before an episode terminates, plus a margin
+_PROBE_LOW = (-2.4, -2.5, -0.2095, -3.0)
+_PROBE_HIGH = (2.4, 2.5, 0.2095, 3.0)
+
+
+@functools.cache
+def _probes(n_vars: int) -> np.ndarray:
+    rng = np.random.default_rng(_PROBE_SEED)
+    lo = np.array(_PROBE_LOW + (-1.0,) * max(0, n_vars - 4))[:n_vars]
+    hi = np.array(_PROBE_HIGH + (1.0,) * max(0, n_vars - 4))[:n_vars]
+    states = lo + (hi - lo) * rng.random((_PROBE_COUNT, n_vars))
+    states[0] = 0.0  # the upright rest state
+    states.setflags(write=False)
+    return states
+
+
+def probe_states(n_vars: int = 4) -> np.ndarray:
+    """The fixed (256, n_vars) float64 probe states (read-only)."""
+    return _probes(n_vars)
+
+
+def key_from_values(values: np.ndarray) -> str:
+    """Key of a (N,) array of outputs on the probe states: ``"sem1:" + 32 hex digits``."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    v = np.where(np.abs(v) < 1e-9, 0.0, v)
+    text = ",".join(format(x, ".9g") for x in v.tolist())
+    return f"{KEY_VERSION}:" + hashlib.sha256(text.encode("ascii")).hexdigest()[:32]
+
+
+def canonical_key(tree: Any, *, n_vars: int = 4) -> str:
+    """Canonical key of a GP tree (see the module docstring)."""
+    from symreward.expr import evaluate_numpy
+
+    return key_from_values(evaluate_numpy(tree, probe_states(n_vars)))
+
+
+def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
+    """Hash of everything a stored evaluation's result depends on besides the shaping function:
+    algo, env variant, training hyperparameters and phases, fitness definition and key version.
+    ``training.max_batch`` is excluded (it changes speed only)."""
+    training = to_dict(cfg)["training"]
+    training.pop("max_batch", None)
+    algo = training["algo"]
+    relevant = {
+        "key": KEY_VERSION,
+        "env": env_variant,
+        "algo": algo,
+        "phases": training["phases"],
+        "phase_steps": cfg.training.phase_steps,
+        "shaping_clip": training["shaping_clip"],
+        "device": training["device"],
+        algo: training[algo],
+        "fitness": to_dict(cfg)["fitness"],
+    }
+    blob = json.dumps(relevant, sort_keys=True)
+    return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:32]

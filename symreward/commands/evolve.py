@@ -1,0 +1,183 @@
+"""``symreward evolve`` and ``symreward random-search``: run a study into a store."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import click
+
+def _options(func: Callable[..., Any]) -> Callable[..., Any]:
+    opts = [
+        click.option("--config", "config_path", type=click.Path(dir_okay=False),
+                     help="TOML file with config keys (tables [search], [fitness], [training])."),
+        click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                     help="Override one config key, e.g. --set search.population=64 (repeatable)."),
+        click.option("--algo", type=click.Choice(["ppo", "dqn"]), default=None,
+                     help="Training algorithm (training.algo)."),
+        click.option("--env", default=None, help="Environment, e.g. CartPole, HighGravity (env)."),
+        click.option("--runs", type=click.IntRange(min=1), default=None,
+                     help="Independent runs; run i uses seed seed_base + i (runs)."),
+        click.option("--seed-expr", "seed_exprs", multiple=True, metavar="EXPR",
+                     help="Manual individual for the first population (search.seed_exprs; repeatable)."),
+        click.option("--group", default=None, help="Group label stored with the runs (group)."),
+        click.option("--db", required=True, type=click.Path(dir_okay=False),
+                     help="SQLite store to write (created if missing)."),
+        click.option("--resume", is_flag=True, help="Continue the runs of this group in --db."),
+        click.option("--quick", is_flag=True, help="Small preset that finishes in a few minutes."),
+        click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end."),
+    ]
+    for opt in reversed(opts):
+        func = opt(func)
+    return func
+
+
+def _make_evaluator(cfg: Any) -> Any:
+    """The in-process population-batched trainer (tests replace this function)."""
+    from symreward.search.evaluation import TrainingEvaluator
+
+    return TrainingEvaluator.from_config(cfg)
+
+
+def _resolve(params: dict[str, Any]) -> Any:
+    from symreward.config import ConfigError, load_config
+    from symreward.search.loop import validate_config
+
+    options = {
+        "training.algo": params["algo"],
+        "env": params["env"],
+        "runs": params["runs"],
+        "group": params["group"],
+        "search.seed_exprs": list(params["seed_exprs"]) or None,
+    }
+    try:
+        cfg = load_config(path=params["config_path"], overrides=params["overrides"],
+                          options=options, quick=params["quick"])
+        validate_config(cfg)
+    except ConfigError as exc:
+        raise click.UsageError(str(exc)) from None
+    return cfg
+
+
+class _Progress:
+    """One tqdm bar per run, advanced per generation; off when stdout is not a terminal."""
+
+    def __init__(self, runs: int, enabled: bool) -> None:
+        self.runs = runs
+        self.enabled = enabled
+        self.bar: Any = None
+
+    def __call__(self, rep: Any) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        if rep.stats is None:  # a run starts (or resumes) at rep.generation
+            self.close()
+            self.bar = tqdm(total=rep.generations, initial=rep.generation, unit="gen",
+                            desc=f"run {rep.run_index + 1}/{self.runs}", file=sys.stderr,
+                            dynamic_ncols=True)
+            return
+        s = rep.stats
+        n = s["trained"] + s["reused"]
+        self.bar.set_postfix(best=f"{s['best']:.1f}", mean=f"{s['mean']:.1f}", unique=s["unique"],
+                             reused=s["reused"], **{"eval/s": f"{n / max(rep.wall_s, 1e-9):.1f}"})
+        self.bar.update(rep.generation + 1 - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _simplified(expr: str) -> str:
+    from symreward.expr import parse_expr, simplify_tree, to_infix
+
+    tree = parse_expr(expr)
+    info = simplify_tree(tree)
+    return info.simplified if info.simplified is not None else to_infix(tree)
+
+
+def _run(kind: str, params: dict[str, Any]) -> None:
+    from symreward.search.loop import check_study, run_study
+    from symreward.store import StoreError
+
+    cfg = _resolve(params)
+    db = params["db"]
+    try:
+        check_study(db, cfg, kind=kind, resume=params["resume"])
+    except StoreError as exc:
+        raise click.UsageError(str(exc)) from None
+    try:
+        evaluator = _make_evaluator(cfg)
+    except (ValueError, TypeError) as exc:
+        raise click.UsageError(f"training config: {exc}") from None
+    import torch
+
+    torch.set_num_threads(1)
+    progress = _Progress(cfg.runs, enabled=sys.stdout.isatty() and not params["as_json"])
+    try:
+        result = run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
+                           on_generation=progress)
+    except StoreError as exc:
+        raise click.UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        progress.close()
+        click.echo(f"interrupted: {db} keeps every finished generation; continue with --resume",
+                   err=True)
+        raise SystemExit(130) from None
+    finally:
+        progress.close()
+    best = result.best
+    simplified = _simplified(best["expr"]) if best else None
+    if params["as_json"]:
+        click.echo(json.dumps({
+            "kind": kind,
+            "db": str(db),
+            "best": None if best is None else {
+                "expr": best["expr"], "simplified": simplified, "fitness": best["fitness"],
+                "components": best["components"], "run_id": best["run_id"],
+                "generation": best["generation"],
+            },
+            "evaluations": result.evaluations,
+            "reused": result.reused,
+            "runs": [
+                {"run_id": r.run_id, "seed": r.seed, "evaluations": r.evaluations,
+                 "reused": r.reused, "best_fitness": r.best["fitness"] if r.best else None,
+                 "best_expr": r.best["expr"] if r.best else None}
+                for r in result.runs
+            ],
+        }))
+        return
+    share = 100.0 * result.reused / max(result.evaluations, 1)
+    click.echo(f"{kind}: {len(result.runs)} run(s), {result.evaluations} evaluations "
+               f"({result.reused} reused, {share:.1f}%), store {db}")
+    for r in result.runs:
+        if r.best:
+            click.echo(f"  run {r.run_id} (seed {r.seed}): best fitness {r.best['fitness']:.2f}")
+    if best is not None:
+        click.echo(f"best fitness: {best['fitness']:.2f} "
+                   f"(run {best['run_id']}, generation {best['generation']})")
+        click.echo(f"  expr:       {best['expr']}")
+        click.echo(f"  simplified: {simplified}")
+
+
+@click.command("evolve")
+@_options
+def evolve(**params: Any) -> None:
+    """Evolve reward-shaping expressions by GP (thesis 5.2.3) and store every evaluation.
+
+    Defaults are the thesis's final setup: population 500, 15 generations, tournament 5,
+    mutation 0.3, crossover 0.5, fitness from 50 PPO phases. Config layers, later wins:
+    defaults, --quick, --config, the shortcut options, --set.
+    """
+    _run("evolve", params)
+
+
+@click.command("random-search")
+@_options
+def random_search(**params: Any) -> None:
+    """Random search baseline: population x generations random trees, scored like evolve."""
+    _run("random", params)

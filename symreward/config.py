@@ -1,0 +1,500 @@
+"""The run configuration of ``symreward evolve`` / ``random-search``: frozen dataclasses.
+
+Layers, later ones win: the defaults below (the thesis's final setup, section 5.2.3 and appendix A)
+-> the ``quick`` preset (``--quick``) -> a TOML file (``--config``) -> command-line shortcuts
+(``--algo``, ``--env``, ``--runs``, ...) -> ``--set key=value`` overrides. Keys are dotted paths:
+``runs``, ``search.population``, ``fitness.lambda_domain``, ``training.ppo.learning_rate``.
+In a TOML file the same keys are tables::
+
+    runs = 3
+    [search]
+    population = 64
+    [training.ppo]
+    learning_rate = 3e-4
+
+Every key and value is checked; a :class:`ConfigError` names the offending key. The resolved
+config serialises to JSON (:func:`to_json`), which the store keeps with every run, and loads back
+with :func:`from_dict`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import tomllib
+import typing
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "SearchConfig",
+    "FitnessConfig",
+    "PPOSection",
+    "DQNSection",
+    "TrainingConfig",
+    "RunConfig",
+    "QUICK_PRESET",
+    "EXECUTION_KEYS",
+    "load_config",
+    "parse_set",
+    "from_dict",
+    "to_dict",
+    "to_json",
+    "flatten",
+    "diff_configs",
+]
+
+
+class ConfigError(ValueError):
+    """A bad config key or value. ``key`` is the dotted key it is about."""
+
+    def __init__(self, key: str, message: str, *, name_key: bool = True) -> None:
+        super().__init__(f"config key {key!r}: {message}" if key and name_key else message)
+        self.key = key
+
+
+def _meta(check: str = "", doc: str = "") -> dict[str, str]:
+    return {"check": check, "doc": doc}
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """The GP search (thesis 5.2.3; defaults are the final setup A1/A2/A4: 500 x 15, k=5)."""
+
+    population: int = field(default=500, metadata=_meta(">=2"))
+    generations: int = field(default=15, metadata=_meta(">=1"))
+    tournament: int = field(default=5, metadata=_meta(">=1"))
+    mutation: float = field(default=0.3, metadata=_meta("prob", "varAnd mutation probability"))
+    crossover: float = field(default=0.5, metadata=_meta("prob", "varAnd crossover probability"))
+    elitism: int = field(default=0, metadata=_meta(">=0", "best individuals copied unchanged"))
+    init_min_depth: int = field(default=1, metadata=_meta(">=0", "genHalfAndHalf min_"))
+    init_max_depth: int = field(default=3, metadata=_meta(">=0", "genHalfAndHalf max_"))
+    mut_min_depth: int = field(default=0, metadata=_meta(">=0", "mutUniform genFull min_"))
+    mut_max_depth: int = field(default=2, metadata=_meta(">=0", "mutUniform genFull max_"))
+    max_depth: int = field(default=17, metadata=_meta(">=1", "staticLimit on both operators"))
+    seed_exprs: tuple[str, ...] = field(
+        default=(), metadata=_meta("", "manual individuals injected into the first population")
+    )
+    reuse: str = field(
+        default="store",
+        metadata=_meta("choice:store,run,off", "reuse results of equivalent trees across ..."),
+    )
+
+
+@dataclass(frozen=True)
+class FitnessConfig:
+    """Weights and thresholds of the fitness (see :mod:`symreward.fitness`).
+
+    ``domain_low`` / ``domain_high`` bound the box (x, v, theta, omega) that the domain and the
+    constant penalties sample. x and theta use the observation space's bounds (+-4.8, +-0.418);
+    v and omega are unbounded there, so the box uses +-3.0 and +-3.5, which covers what CartPole
+    produces before an episode terminates.
+
+    The thesis gives no values for the weights. The defaults are this toolkit's choice, on the
+    scale of ``performance`` (a sum of 50 per-phase mean lengths, 500 to 25,000): a mean
+    violation of 1 costs 100 (two phases at 50 steps), a constant function costs 1000 ("a strong
+    penalty"); forgetting and volatility are recorded but weigh 0 unless set.
+    """
+
+    lambda_domain: float = field(default=100.0, metadata=_meta(">=0.0"))
+    lambda_const: float = field(default=1000.0, metadata=_meta(">=0.0"))
+    const_threshold: float = field(default=1e-6, metadata=_meta(">=0.0", "variance threshold"))
+    lambda_forgetting: float = field(default=0.0, metadata=_meta(">=0.0"))
+    lambda_volatility: float = field(default=0.0, metadata=_meta(">=0.0"))
+    domain_samples: int = field(default=1000, metadata=_meta(">=2"))
+    domain_seed: int = field(default=0, metadata=_meta(">=0"))
+    domain_low: tuple[float, ...] = field(default=(-4.8, -3.0, -0.418, -3.5), metadata=_meta("box"))
+    domain_high: tuple[float, ...] = field(default=(4.8, 3.0, 0.418, 3.5), metadata=_meta("box"))
+
+
+@dataclass(frozen=True)
+class PPOSection:
+    """PPO hyperparameters (appendix A.2). ``total_timesteps`` comes from ``training.phases``."""
+
+    num_envs: int = field(default=4, metadata=_meta(">=1"))
+    num_steps: int = field(default=128, metadata=_meta(">=1"))
+    num_minibatches: int = field(default=4, metadata=_meta(">=1"))
+    update_epochs: int = field(default=4, metadata=_meta(">=1"))
+    learning_rate: float = field(default=2.5e-4, metadata=_meta(">0.0"))
+    anneal_lr: bool = True
+    gamma: float = field(default=0.99, metadata=_meta("prob"))
+    gae_lambda: float = field(default=0.95, metadata=_meta("prob"))
+    clip_coef: float = field(default=0.2, metadata=_meta(">=0.0"))
+    ent_coef: float = field(default=0.01, metadata=_meta(">=0.0"))
+    vf_coef: float = field(default=0.25, metadata=_meta(">=0.0"))
+    max_grad_norm: float = field(default=0.5, metadata=_meta(">0.0"))
+    norm_adv: bool = True
+    clip_vloss: bool = True
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
+    adam_eps: float = field(default=1e-5, metadata=_meta(">0.0"))
+
+
+@dataclass(frozen=True)
+class DQNSection:
+    """DQN hyperparameters (appendix A.1). ``total_timesteps`` comes from ``training.phases``."""
+
+    num_envs: int = field(default=1, metadata=_meta(">=1"))
+    buffer_size: int = field(default=10_000, metadata=_meta(">=1"))
+    batch_size: int = field(default=128, metadata=_meta(">=1"))
+    learning_rate: float = field(default=2.5e-4, metadata=_meta(">0.0"))
+    gamma: float = field(default=0.99, metadata=_meta("prob"))
+    train_frequency: int = field(default=10, metadata=_meta(">=1"))
+    target_network_frequency: int = field(default=100, metadata=_meta(">=1"))
+    start_e: float = field(default=1.0, metadata=_meta("prob"))
+    end_e: float = field(default=0.1, metadata=_meta("prob"))
+    exploration_fraction: float = field(default=0.2, metadata=_meta("prob"))
+    learning_starts: int = field(default=10_000, metadata=_meta(">=0"))
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
+    adam_eps: float = field(default=1e-8, metadata=_meta(">0.0"))
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """The short training run that scores one candidate.
+
+    A *phase* is one PPO iteration (``num_envs * num_steps`` = 512 env steps by default); for DQN it
+    is ``dqn_phase_steps`` env steps. The thesis's default evaluation is 50 PPO phases = 25,600
+    steps. ``shaping_clip`` is ``[]`` (no clipping) or ``[low, high]``. ``max_batch`` (agents per
+    ``train_population`` call) only changes speed and memory, never results.
+    """
+
+    algo: str = field(default="ppo", metadata=_meta("choice:ppo,dqn"))
+    phases: int = field(default=50, metadata=_meta(">=1"))
+    dqn_phase_steps: int = field(default=512, metadata=_meta(">=1"))
+    shaping_clip: tuple[float, ...] = field(default=(), metadata=_meta("clip"))
+    device: str = field(default="cpu", metadata=_meta("nonempty"))
+    max_batch: int = field(default=64, metadata=_meta(">=1"))
+    ppo: PPOSection = field(default_factory=PPOSection)
+    dqn: DQNSection = field(default_factory=DQNSection)
+
+    @property
+    def phase_steps(self) -> int:
+        """Env steps per phase (per agent)."""
+        if self.algo == "ppo":
+            return self.ppo.num_envs * self.ppo.num_steps
+        return self.dqn_phase_steps
+
+    @property
+    def total_timesteps(self) -> int:
+        """Env steps of one fitness evaluation: ``phases * phase_steps``."""
+        return self.phases * self.phase_steps
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one ``evolve`` / ``random-search`` invocation needs. Run seed = seed_base + i."""
+
+    env: str = field(default="CartPole", metadata=_meta("nonempty"))
+    runs: int = field(default=1, metadata=_meta(">=1"))
+    seed_base: int = field(default=42, metadata=_meta(">=0"))
+    group: str = field(default="default", metadata=_meta("nonempty"))
+    search: SearchConfig = field(default_factory=SearchConfig)
+    fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
+
+
+QUICK_PRESET: Mapping[str, Any] = {
+    "search": {"population": 48, "generations": 6},
+    "training": {"phases": 25},
+}
+"""``--quick``: 288 evaluations of 25 PPO phases (12,800 steps each); under a minute on one core
+of this project's 2-core machine (about half the evaluations are reused duplicates)."""
+
+EXECUTION_KEYS: frozenset[str] = frozenset({"training.max_batch"})
+"""Keys that change speed only; ``--resume`` accepts a different value for them."""
+
+
+# ---------------------------------------------------------------------------------------------
+# building and validation
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_section(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _known_keys(cls: type, prefix: str) -> list[str]:
+    return [prefix + f.name for f in dataclasses.fields(cls)]
+
+
+def _unknown(key: str, cls: type, prefix: str) -> ConfigError:
+    known = _known_keys(cls, prefix)
+    close = difflib.get_close_matches(key, known, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    where = f"[{prefix[:-1]}]" if prefix else "the top level"
+    names = ", ".join(k[len(prefix):] for k in known)
+    return ConfigError(
+        key, f"unknown config key {key!r}{hint} (keys in {where}: {names})", name_key=False
+    )
+
+
+def _describe(value: Any) -> str:
+    return f"{value!r} ({type(value).__name__})"
+
+
+def _coerce(key: str, tp: Any, value: Any) -> Any:
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"expected true or false, got {_describe(value)}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, f"expected an integer, got {_describe(value)}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(key, f"expected a number, got {_describe(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(key, f"expected a finite number, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"expected a string, got {_describe(value)}")
+        return value
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        (item_tp, _ellipsis) = typing.get_args(tp)
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise ConfigError(key, f"expected a list, got {_describe(value)}")
+        return tuple(_coerce(f"{key}[{i}]", item_tp, v) for i, v in enumerate(value))
+    raise TypeError(f"unsupported config field type {tp!r}")  # pragma: no cover
+
+
+def _check(key: str, rule: str, value: Any) -> None:
+    if not rule:
+        return
+    if rule.startswith(">="):
+        bound = float(rule[2:])
+        if value < bound:
+            raise ConfigError(key, f"must be >= {rule[2:]}, got {value!r}")
+    elif rule.startswith(">"):
+        if value <= float(rule[1:]):
+            raise ConfigError(key, f"must be > {rule[1:]}, got {value!r}")
+    elif rule == "prob":
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(key, f"must be in [0, 1], got {value!r}")
+    elif rule.startswith("choice:"):
+        choices = rule[len("choice:"):].split(",")
+        if value not in choices:
+            raise ConfigError(key, f"must be one of {', '.join(choices)}; got {value!r}")
+    elif rule == "nonempty":
+        if not value.strip():
+            raise ConfigError(key, "must not be empty")
+    elif rule == "hidden":
+        if len(value) != 2 or any(v < 1 for v in value):
+            raise ConfigError(key, f"must be two positive integers (hidden layer widths), got {list(value)}")
+    elif rule == "clip":
+        if len(value) not in (0, 2) or (len(value) == 2 and not value[0] < value[1]):
+            raise ConfigError(key, f"must be [] or [low, high] with low < high, got {list(value)}")
+    elif rule == "box":
+        if len(value) != 4:
+            raise ConfigError(key, f"must list 4 bounds (x, v, theta, omega), got {list(value)}")
+    else:  # pragma: no cover
+        raise AssertionError(rule)
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix[:-1], f"expected a table, got {_describe(data)}")
+    hints = _hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise _unknown(prefix + str(key), cls, prefix)
+    kwargs: dict[str, Any] = {}
+    for name, fld in names.items():
+        key = prefix + name
+        tp = hints[name]
+        if _is_section(tp):
+            kwargs[name] = _build(tp, data.get(name, {}), key + ".")
+            continue
+        if name not in data:
+            continue
+        value = _coerce(key, tp, data[name])
+        _check(key, fld.metadata.get("check", ""), value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _cross_checks(cfg: RunConfig) -> None:
+    s = cfg.search
+    if s.elitism >= s.population:
+        raise ConfigError("search.elitism", f"must be < search.population ({s.population})")
+    if s.init_max_depth < s.init_min_depth:
+        raise ConfigError("search.init_max_depth", "must be >= search.init_min_depth")
+    if s.mut_max_depth < s.mut_min_depth:
+        raise ConfigError("search.mut_max_depth", "must be >= search.mut_min_depth")
+    if s.init_max_depth > s.max_depth:
+        raise ConfigError("search.init_max_depth", "must be <= search.max_depth")
+    if len(s.seed_exprs) > s.population:
+        raise ConfigError("search.seed_exprs", f"at most search.population ({s.population}) expressions")
+    f = cfg.fitness
+    for i, (lo, hi) in enumerate(zip(f.domain_low, f.domain_high)):
+        if not lo < hi:
+            raise ConfigError("fitness.domain_high", f"entry {i} must exceed fitness.domain_low's ({lo} >= {hi})")
+    p = cfg.training.ppo
+    if (p.num_envs * p.num_steps) % p.num_minibatches:
+        raise ConfigError(
+            "training.ppo.num_minibatches",
+            f"must divide num_envs * num_steps = {p.num_envs * p.num_steps}",
+        )
+
+
+def from_dict(data: Mapping[str, Any]) -> RunConfig:
+    """A validated :class:`RunConfig` from a nested mapping (a TOML document or stored JSON).
+
+    Raises:
+        ConfigError: an unknown key or a bad value; the message names the key.
+    """
+    cfg = _build(RunConfig, data, "")
+    _cross_checks(cfg)
+    return cfg
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    """The config as nested plain dicts and lists (JSON- and TOML-ready)."""
+
+    def conv(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        return v
+
+    return conv(dataclasses.asdict(cfg))
+
+
+def to_json(cfg: RunConfig) -> str:
+    """Canonical JSON of the resolved config (sorted keys): what the store keeps per run."""
+    return json.dumps(to_dict(cfg), sort_keys=True)
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"search": {"population": 5}}`` -> ``{"search.population": 5}``."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        if isinstance(v, Mapping):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def diff_configs(
+    a: Mapping[str, Any], b: Mapping[str, Any], *, ignore: Iterable[str] = EXECUTION_KEYS
+) -> list[tuple[str, Any, Any]]:
+    """Dotted keys whose values differ between two config dicts, as ``(key, a_value, b_value)``."""
+    fa, fb = flatten(a), flatten(b)
+    skip = set(ignore)
+    return [
+        (k, fa.get(k), fb.get(k))
+        for k in sorted(set(fa) | set(fb))
+        if k not in skip and fa.get(k) != fb.get(k)
+    ]
+
+
+def parse_set(item: str) -> tuple[str, Any]:
+    """``"search.population=64"`` -> ``("search.population", 64)``.
+
+    The value is read as a TOML value (``64``, ``0.3``, ``true``, ``["add(x, 1)"]``, ``"text"``);
+    anything that is not valid TOML is taken as a bare string (``env=HighGravity``).
+    """
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError("", f"--set expects KEY=VALUE, got {item!r}")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    if any(not p for p in parts):
+        raise ConfigError("", f"malformed config key {key!r}")
+    node = tree
+    for depth, part in enumerate(parts[:-1]):
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(".".join(parts[: depth + 1]), "is a value, not a table")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def _check_keys(data: Mapping[str, Any], cls: type = RunConfig, prefix: str = "") -> None:
+    """Unknown keys, tables where values belong and values where tables belong."""
+    hints = _hints(cls)
+    for key, value in data.items():
+        if key not in hints:
+            raise _unknown(prefix + str(key), cls, prefix)
+        if _is_section(hints[key]):
+            if not isinstance(value, Mapping):
+                raise ConfigError(prefix + key, f"is a table of keys, got {_describe(value)}")
+            _check_keys(value, hints[key], f"{prefix}{key}.")
+        elif isinstance(value, Mapping):
+            raise ConfigError(prefix + key, "is a value, not a table")
+
+
+def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> None:
+    for k, v in extra.items():
+        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
+            _merge(base[k], v)
+        elif isinstance(v, Mapping):
+            base[k] = {}
+            _merge(base[k], v)
+        else:
+            base[k] = v
+
+
+def load_config(
+    *,
+    path: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    options: Mapping[str, Any] | None = None,
+    quick: bool = False,
+) -> RunConfig:
+    """Resolve the layered config (see the module docstring).
+
+    Args:
+        path: a TOML file, or None.
+        overrides: ``--set`` items, ``"dotted.key=value"``.
+        options: command-line shortcuts as ``{dotted key: value}`` (None values are skipped).
+        quick: apply :data:`QUICK_PRESET` on top of the defaults.
+
+    Raises:
+        ConfigError: unreadable file, unknown key or bad value (the message names it).
+    """
+    merged: dict[str, Any] = {}
+    if quick:
+        _merge(merged, QUICK_PRESET)
+    if path is not None:
+        try:
+            doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError("", f"cannot read config file {str(path)!r}: {exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("", f"config file {str(path)!r} is not valid TOML: {exc}") from None
+        _check_keys(doc)
+        _merge(merged, doc)
+    layer: dict[str, Any] = {}
+    for key, value in (options or {}).items():
+        if value is not None:
+            _set_dotted(layer, key, value)
+    for item in overrides:
+        key, value = parse_set(item)
+        _set_dotted(layer, key, value)
+    _check_keys(layer)
+    _merge(merged, layer)
+    return from_dict(merged)

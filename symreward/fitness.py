@@ -1,0 +1,179 @@
+"""Fitness of one shaped training run (thesis section 5.2.3), as named components. Pure numpy.
+
+Exact definitions (``P`` phases of ``S`` env steps each; phase ``p`` covers the agent's env steps
+``(p*S, (p+1)*S]``):
+
+* learning curve ``c_p`` = mean *unshaped* length of the episodes that ended in phase ``p``. A phase
+  in which no episode ended (an agent balancing for longer than a phase) repeats the previous
+  phase's value; phases before the first finished episode are 0.
+* ``performance`` = ``sum_p c_p``: the thesis's "total reward accumulated during this training
+  period", per phase (CartPole's unshaped reward is 1 per step, so length = return).
+* ``domain`` = mean over sampled states ``s`` of the violation of [0, 1] by ``f(s)``:
+  ``max(0, -f) + max(0, f - 1)``.
+* ``const`` = 1 if the (population) variance of ``f`` over the same states is below
+  ``const_threshold``, else 0.
+* ``forgetting`` = ``max_p c_p - c_{P-1}``: the drop from the peak to the end of the curve.
+* ``volatility`` = standard deviation (ddof=0) of ``c``.
+* ``total`` = performance - lambda_domain*domain - lambda_const*const
+  - lambda_forgetting*forgetting - lambda_volatility*volatility.
+
+States for ``domain``/``const`` are drawn uniformly from a finite box (:func:`domain_states`,
+default in :class:`symreward.config.FitnessConfig`), with a fixed seed, so every candidate is
+judged on the same states.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "COMPONENTS",
+    "LearningCurve",
+    "FitnessResult",
+    "learning_curve",
+    "domain_states",
+    "domain_penalty",
+    "const_penalty",
+    "forgetting_penalty",
+    "volatility_penalty",
+    "compute_fitness",
+]
+
+COMPONENTS: tuple[str, ...] = ("performance", "domain", "const", "forgetting", "volatility")
+
+_NONFINITE_AS = 1e12  # a non-finite shaping output counts as a huge (finite) violation
+
+
+@dataclass(frozen=True)
+class LearningCurve:
+    """Per-phase curve. ``steps`` (P,) int64: env step at the end of each phase;
+    ``mean_length`` (P,) float64: the phase's mean unshaped episode length."""
+
+    steps: np.ndarray
+    mean_length: np.ndarray
+
+    def to_json_dict(self) -> dict[str, list]:
+        """``{"steps": [...], "mean_length": [...]}`` as stored in ``evaluations.curve_json``."""
+        return {
+            "steps": [int(s) for s in self.steps],
+            "mean_length": [float(v) for v in self.mean_length],
+        }
+
+
+@dataclass(frozen=True)
+class FitnessResult:
+    """``components``: the raw (unweighted) value of each name in :data:`COMPONENTS`;
+    ``total``: the weighted sum that the search maximises."""
+
+    components: dict[str, float]
+    total: float
+
+
+def learning_curve(
+    episode_end_steps: np.ndarray,
+    episode_lengths: np.ndarray,
+    *,
+    phase_steps: int,
+    n_phases: int,
+) -> LearningCurve:
+    """Bin finished episodes into phases (see the module docstring).
+
+    Args:
+        episode_end_steps: (E,) int, the agent's env-step count when each episode ended (1-based:
+            an episode ending on the very first step ends at step 1 or ``num_envs``).
+        episode_lengths: (E,) int, unshaped lengths.
+        phase_steps: env steps per phase, ``S``.
+        n_phases: ``P``; episodes ending after ``P*S`` are ignored.
+    """
+    ends = np.asarray(episode_end_steps, dtype=np.int64).reshape(-1)
+    lengths = np.asarray(episode_lengths, dtype=np.float64).reshape(-1)
+    if ends.shape != lengths.shape:
+        raise ValueError(f"episode_end_steps {ends.shape} and episode_lengths {lengths.shape} differ")
+    if phase_steps < 1 or n_phases < 1:
+        raise ValueError("phase_steps and n_phases must be >= 1")
+    phase = np.maximum(ends - 1, 0) // phase_steps  # a step count of 0 still belongs to phase 0
+    keep = phase < n_phases
+    sums = np.bincount(phase[keep], weights=lengths[keep], minlength=n_phases)
+    counts = np.bincount(phase[keep], minlength=n_phases)
+    curve = np.zeros(n_phases, dtype=np.float64)
+    last = 0.0
+    for p in range(n_phases):
+        if counts[p]:
+            last = sums[p] / counts[p]
+        curve[p] = last
+    steps = (np.arange(n_phases, dtype=np.int64) + 1) * phase_steps
+    return LearningCurve(steps=steps, mean_length=curve)
+
+
+def domain_states(
+    *, low: Sequence[float], high: Sequence[float], n: int, seed: int
+) -> np.ndarray:
+    """(n, d) float64 states uniform in the box [low, high], the same for the same arguments."""
+    lo = np.asarray(low, dtype=np.float64)
+    hi = np.asarray(high, dtype=np.float64)
+    if lo.shape != hi.shape or lo.ndim != 1 or np.any(lo >= hi):
+        raise ValueError("low and high must be equal-length 1-D with low < high")
+    rng = np.random.default_rng(seed)
+    return lo + (hi - lo) * rng.random((n, lo.shape[0]))
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    return np.nan_to_num(v, nan=_NONFINITE_AS, posinf=_NONFINITE_AS, neginf=-_NONFINITE_AS)
+
+
+def domain_penalty(values: np.ndarray) -> float:
+    """Mean violation of [0, 1]: ``mean(max(0, -f) + max(0, f - 1))`` over (N,) values."""
+    v = _finite(values)
+    return float(np.mean(np.maximum(0.0, -v) + np.maximum(0.0, v - 1.0)))
+
+
+def const_penalty(values: np.ndarray, *, threshold: float) -> float:
+    """1.0 if the variance (ddof=0) of the (N,) values is below ``threshold``, else 0.0."""
+    return 1.0 if float(np.var(_finite(values))) < threshold else 0.0
+
+
+def forgetting_penalty(curve: np.ndarray) -> float:
+    """Drop from the peak of the (P,) curve to its last value (>= 0)."""
+    c = np.asarray(curve, dtype=np.float64)
+    return float(np.max(c) - c[-1])
+
+
+def volatility_penalty(curve: np.ndarray) -> float:
+    """Standard deviation (ddof=0) of the (P,) curve."""
+    return float(np.std(np.asarray(curve, dtype=np.float64)))
+
+
+def compute_fitness(
+    curve: np.ndarray,
+    shaping_values: np.ndarray,
+    *,
+    lambda_domain: float,
+    lambda_const: float,
+    const_threshold: float,
+    lambda_forgetting: float = 0.0,
+    lambda_volatility: float = 0.0,
+) -> FitnessResult:
+    """Components and total (module docstring) from the (P,) curve and (N,) values of f on the
+    domain states."""
+    c = np.asarray(curve, dtype=np.float64)
+    if c.ndim != 1 or c.size == 0:
+        raise ValueError(f"curve must be a non-empty 1-D array, got shape {c.shape}")
+    comps = {
+        "performance": float(np.sum(c)),
+        "domain": domain_penalty(shaping_values),
+        "const": const_penalty(shaping_values, threshold=const_threshold),
+        "forgetting": forgetting_penalty(c),
+        "volatility": volatility_penalty(c),
+    }
+    total = (
+        comps["performance"]
+        - lambda_domain * comps["domain"]
+        - lambda_const * comps["const"]
+        - lambda_forgetting * comps["forgetting"]
+        - lambda_volatility * comps["volatility"]
+    )
+    return FitnessResult(components=comps, total=float(total))
