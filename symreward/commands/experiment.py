@@ -1,0 +1,109 @@
+"""``symreward experiment list | show NAME | run NAME|all``: the thesis's experiments, one command each."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.group("experiment")
+def experiment() -> None:
+    """The thesis's experiments A1-A4, B and C, defined as data shipped with the package."""
+
+
+@experiment.command("list")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list.")
+def list_cmd(as_json: bool) -> None:
+    """List the experiments."""
+    from symreward.experiments import experiment_names, load_experiment
+
+    rows = [load_experiment(n) for n in experiment_names()]
+    if as_json:
+        click.echo(json.dumps([{"name": e.name, "kind": e.kind, "title": e.title,
+                                "thesis": e.thesis} for e in rows], indent=2))
+        return
+    for e in rows:
+        click.echo(f"{e.name:<4} {e.kind:<11} {e.title}  [{e.thesis}]")
+
+
+@experiment.command("show")
+@click.argument("name")
+@click.option("--scale", type=float, default=1.0, show_default=True,
+              help="Show the groups and budgets at this scale.")
+def show_cmd(name: str, scale: float) -> None:
+    """Show an experiment's definition (its TOML) and the stages it runs."""
+    from symreward.experiments import ExperimentError, load_experiment, planned_groups, scaled
+
+    try:
+        exp = load_experiment(name)
+        run = scaled(exp, scale)
+    except ExperimentError as exc:
+        raise click.UsageError(str(exc)) from None
+    click.echo(exp.source.rstrip())
+    click.echo(f"\n# stages at scale {scale:g}:")
+    for kind, group in planned_groups(run):
+        click.echo(f"#   {kind:<7} {group}")
+    for c in run.config_settings():
+        click.echo(f"#   {c.group}: " + ", ".join(f"{k}={v}" for k, v in c.settings.items()))
+    if run.kind == "approaches":
+        click.echo("#   search: " + ", ".join(f"{k}={v}" for k, v in run.search.items()))
+    if run.final_steps:
+        click.echo(f"#   final training: {run.final_seeds} seeds x {run.final_steps} steps")
+
+
+@experiment.command("run")
+@click.argument("name")
+@click.option("--db", required=True, type=click.Path(dir_okay=False), help="Study store to write.")
+@click.option("--scale", type=float, default=1.0, show_default=True,
+              help="Keep the design, shrink the budget (0 < F <= 1): populations, final steps, seeds.")
+@click.option("--resume", is_flag=True, help="Continue an experiment already in --db.")
+@click.option("--expr", default=None, help="C only: the shaping function (default: B's best evolved).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override a search config key in every search, e.g. training.phases=20.")
+@click.option("--final-steps", type=click.IntRange(min=1), default=None,
+              help="B and C: env steps of each final training (default: the definition's, scaled).")
+@click.option("--final-seeds", type=click.IntRange(min=1), default=None,
+              help="B and C: seeds of each final training (default: the definition's, scaled).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end.")
+def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
+            overrides: tuple[str, ...], final_steps: int | None, final_seeds: int | None,
+            as_json: bool) -> None:
+    """Run experiment NAME (A1, A2, A3, A4, B, C) or 'all' into one store."""
+    import torch
+
+    from symreward.config import ConfigError
+    from symreward.experiments import (
+        ExperimentContext, ExperimentError, experiment_names, load_experiment, run_experiment, scaled,
+        with_final_training,
+    )
+    from symreward.expr import ExprError, parse_expr
+
+    torch.set_num_threads(1)
+    try:
+        names = experiment_names() if name.lower() == "all" else [load_experiment(name).name]
+        plans = [with_final_training(scaled(load_experiment(n), scale), steps=final_steps,
+                                     seeds=final_seeds) for n in names]
+        if expr is not None:
+            parse_expr(expr)
+    except (ExperimentError, ExprError) as exc:
+        raise click.UsageError(str(exc)) from None
+    ctx = ExperimentContext(db=Path(db), resume=resume, overrides=tuple(overrides), expr=expr,
+                            echo=lambda msg: click.echo(msg, err=True))
+    summaries = []
+    try:
+        for plan in plans:  # 'all' runs them in order (C reads B's best) into one store
+            summaries.append(run_experiment(plan, ctx))
+    except (ExperimentError, ConfigError) as exc:
+        raise click.UsageError(str(exc)) from None
+    if as_json:
+        click.echo(json.dumps({"scale": scale, "experiments": summaries}, indent=2))
+        return
+    for s in summaries:
+        click.echo(f"experiment {s['experiment']}: {len(s['stages'])} stages, {s['runs']} runs in {db}")
+        for st in s["stages"]:
+            extra = (f"best {st['best_fitness']:.1f}: {st['best_expr']}" if st.get("best_expr")
+                     else f"{st.get('solved', '-')}/{st.get('seeds', '-')} seeds solved"
+                     if not st.get("skipped") else "skipped (stored)")
+            click.echo(f"  {st['kind']:<7} {st['group']:<24} {extra}")

@@ -1,0 +1,27 @@
+"""The thesis's experiments A1-A4, B and C as data (TOML shipped with the package) and their runner."""
+
+from __future__ import annotations
+
+from symreward.experiments.definitions import (
+    Experiment,
+    ExperimentError,
+    GridConfig,
+    experiment_names,
+    load_experiment,
+    scaled,
+    with_final_training,
+)
+from symreward.experiments.runner import ExperimentContext, planned_groups, run_experiment
+
+__all__ = [
+    "Experiment",
+    "ExperimentContext",
+    "ExperimentError",
+    "GridConfig",
+    "experiment_names",
+    "load_experiment",
+    "planned_groups",
+    "run_experiment",
+    "scaled",
+    "with_final_training",
+]
