@@ -9,7 +9,12 @@ from __future__ import annotations
 
 import click
 
+from symreward.commands.evolve import evolve, random_search
+from symreward.commands.experiment import experiment
 from symreward.commands.expr import expr
+from symreward.commands.train import train
+from symreward.commands.bench import bench
+from analysis.commands import analyze, inspect_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -18,7 +23,14 @@ def main() -> None:
     """Discover reward-shaping functions by genetic programming and analyse them."""
 
 
+main.add_command(evolve)
+main.add_command(random_search)
 main.add_command(expr)
+main.add_command(experiment)
+main.add_command(train)
+main.add_command(bench)
+main.add_command(analyze)
+main.add_command(inspect_cmd)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,68 @@
+"""``symreward bench``: training throughput vs this machine's arithmetic ceiling."""
+
+from __future__ import annotations
+
+import json
+import platform
+
+import click
+
+
+def _parse_agents(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: use a comma list of agent counts, e.g. 1,16,64,256",
+                                 param_hint="--agents") from None
+    if not values or any(v < 1 for v in values):
+        raise click.BadParameter(f"{text!r}: agent counts must be >= 1", param_hint="--agents")
+    return values
+
+
+@click.command("bench")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--agents", "agents_text", default="1,16,64,256", show_default=True,
+              help="Population sizes K to measure.")
+@click.option("--steps", type=click.IntRange(min=1), default=None,
+              help="Env steps per agent per measurement (default: sized to a few seconds each).")
+@click.option("--repeats", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Measurements per (algo, K); the median is reported.")
+@click.option("--algo", "algos", type=click.Choice(["ppo", "dqn"]), multiple=True,
+              help="Algorithm(s) to measure (default: both).")
+@click.option("--device", default="cpu", show_default=True)
+def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algos: tuple[str, ...],
+          device: str) -> None:
+    """Measure PPO and DQN training throughput (env-steps/s summed over agents, updates included),
+    the fp32 GEMM rate, FLOPs per env-step, and each rate as a fraction of the ceiling
+    (GEMM rate / FLOPs per env-step)."""
+    agents = _parse_agents(agents_text)
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
+    torch.set_num_threads(1)
+    from symreward.rl.bench import run_bench
+
+    algos = algos or ("ppo", "dqn")
+    if steps is not None and "ppo" in algos and steps < 1024:
+        raise click.BadParameter("PPO needs at least 1024 steps per agent (two rollouts)", param_hint="--steps")
+
+    def show(algo: str, row: dict) -> None:
+        if not as_json:
+            click.echo(f"{algo:>4}  K={row['agents']:>4}  {row['env_steps_per_s']:>11,.0f} env-steps/s  "
+                       f"({row['fraction_of_ceiling']:.1%} of ceiling; min {row['min']:,.0f}, "
+                       f"max {row['max']:,.0f}, {row['repeats']} runs)")
+
+    result = run_bench(agents=agents, steps=steps, repeats=repeats, algos=algos, device=device,
+                       on_result=show)
+    result["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
+                         "torch": torch.__version__, "threads": torch.get_num_threads(),
+                         "device": device}
+    if as_json:
+        click.echo(json.dumps(result))
+        return
+    c = result["ceiling"]
+    click.echo(f"fp32 GEMM: {c['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['gemm']})")
+    for algo in algos:
+        click.echo(f"{algo}: {c[algo]['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "
+                   f"{c[algo]['env_steps_per_s']:,.0f} env-steps/s")

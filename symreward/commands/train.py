@@ -1,0 +1,304 @@
+"""``symreward train``: train several seeds of one agent as one population batch.
+
+The command parses options (:func:`parse_seeds`, :func:`resolve_shaping`), runs
+:func:`run_training` and writes/prints the results. Storage back-ends (e.g. a study database)
+plug in after :func:`run_training`, which returns everything a run needs to be recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import click
+
+__all__ = ["train", "parse_seeds", "resolve_shaping", "run_training", "TrainRun", "write_run_dir",
+           "package_versions", "store_run"]
+
+MAX_SEEDS = 4096
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-19', '3', '0,2,5-7' -> sorted unique list of non-negative seeds.
+
+    Raises:
+        ValueError: malformed text, a descending range, or more than MAX_SEEDS seeds.
+    """
+    seeds: set[int] = set()
+    parts = [p.strip() for p in text.split(",")]
+    if not text.strip() or any(not p for p in parts):
+        raise ValueError(f"bad seed range {text!r}: use e.g. '0-19', '7' or '0,3,10-12'")
+    for part in parts:
+        lo_s, sep, hi_s = part.partition("-")
+        try:
+            lo = int(lo_s)
+            hi = int(hi_s) if sep else lo
+        except ValueError:
+            raise ValueError(f"bad seed range {text!r}: {part!r} is not N or N-M with integers >= 0") from None
+        if lo < 0 or hi < lo:
+            raise ValueError(f"bad seed range {text!r}: {part!r} must be N-M with 0 <= N <= M")
+        if hi - lo + 1 + len(seeds) > MAX_SEEDS:
+            raise ValueError(f"bad seed range {text!r}: more than {MAX_SEEDS} seeds")
+        seeds.update(range(lo, hi + 1))
+    return sorted(seeds)
+
+
+def resolve_shaping(text: str) -> tuple[str, Any]:
+    """'none' | 'manual' | expression -> (label, tree or None); prefix form as the label.
+
+    Raises:
+        symreward.expr.ExprError: the expression does not parse.
+    """
+    from symreward.expr import MANUAL_SHAPING, parse_expr, to_prefix
+
+    key = text.strip()
+    if key.lower() == "none":
+        return "none", None
+    tree = parse_expr(MANUAL_SHAPING if key.lower() == "manual" else key)
+    return to_prefix(tree), tree
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a run's numbers depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("symreward", "torch", "numpy", "gymnasium", "deap"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:  # pragma: no cover
+            out[name] = "not installed"
+    return out
+
+
+@dataclass
+class TrainRun:
+    """Everything one ``symreward train`` produced: inputs (resolved) and per-seed results."""
+
+    algo: str
+    env: str
+    env_params: dict[str, float]
+    shaping: str
+    shaping_clip: tuple[float, float] | None
+    seeds: list[int]
+    device: str
+    config: dict[str, Any]
+    results: list[Any]  # list[symreward.rl.TrainingResult]
+    wall_time_s: float
+    versions: dict[str, str] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: run description plus per-seed figures."""
+        seeds = [{"seed": r.seed, "steps_to_threshold": r.steps_to_threshold,
+                  "final_mean_length": r.final_mean_length, "episodes": int(r.episode_lengths.size)}
+                 for r in self.results]
+        solved = sum(r.steps_to_threshold is not None for r in self.results)
+        return {"algo": self.algo, "env": self.env, "shaping": self.shaping,
+                "shaping_clip": list(self.shaping_clip) if self.shaping_clip else None,
+                "device": self.device, "total_steps": self.results[0].total_steps if self.results else 0,
+                "num_seeds": len(self.results), "solved": solved,
+                "wall_time_s": round(self.wall_time_s, 3),
+                "env_steps_per_s": (sum(r.total_steps for r in self.results) / self.wall_time_s
+                                    if self.wall_time_s > 0 else None),
+                "seeds": seeds}
+
+
+def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, seeds: list[int],
+                 steps: int, device: str = "cpu", shaping_clip: tuple[float, float] | None = None,
+                 progress: Any = None) -> TrainRun:
+    """Train ``seeds`` as one population (library call behind the command)."""
+    from symreward.envs import resolve_env
+    from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping, config_to_dict, train_population
+
+    canonical, params = resolve_env(env)
+    config = PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
+    shaping = Shaping(tree=shaping_tree, clip=shaping_clip)
+    agents = [AgentSpec(seed=s, shaping=shaping, env=params) for s in seeds]
+    start = time.perf_counter()
+    results = train_population(algo, agents, config=config, device=device, progress=progress)
+    wall = time.perf_counter() - start
+    return TrainRun(algo=algo, env=canonical, env_params=params.as_dict(), shaping=shaping_label,
+                    shaping_clip=shaping_clip, seeds=list(seeds), device=device,
+                    config=config_to_dict(config), results=results, wall_time_s=wall,
+                    versions=package_versions())
+
+
+def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
+    """Write a self-describing run directory (JSON, CSV, npz; never pickle). Returns the files."""
+    import numpy as np
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    meta = {"command": "train", "algo": run.algo, "env": run.env, "env_params": run.env_params,
+            "shaping": run.shaping, "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
+            "seeds": run.seeds, "device": run.device, "config": run.config, "versions": run.versions,
+            "wall_time_s": run.wall_time_s, "argv": sys.argv[1:]}
+    p = out / "config.json"
+    p.write_text(json.dumps(meta, indent=2) + "\n")
+    files.append(p)
+    p = out / "summary.json"
+    p.write_text(json.dumps(run.summary(), indent=2) + "\n")
+    files.append(p)
+    arrays: dict[str, Any] = {}
+    for r in run.results:
+        arrays[f"seed{r.seed}_episode_end_steps"] = r.episode_end_steps
+        arrays[f"seed{r.seed}_episode_lengths"] = r.episode_lengths
+        arrays[f"seed{r.seed}_episode_returns"] = r.episode_returns
+        for name, values in r.update_metrics.items():
+            arrays[f"seed{r.seed}_metric_{name}"] = np.asarray(values)
+    p = out / "curves.npz"
+    np.savez_compressed(p, **arrays)
+    files.append(p)
+    p = out / "episodes.csv"
+    with p.open("w") as fh:
+        fh.write("seed,episode,end_step,length,return\n")
+        for r in run.results:
+            for i, (s, n, g) in enumerate(zip(r.episode_end_steps, r.episode_lengths, r.episode_returns)):
+                fh.write(f"{r.seed},{i},{int(s)},{int(n)},{float(g):.6g}\n")
+    files.append(p)
+    p = out / "updates.csv"
+    with p.open("w") as fh:
+        names = [k for k in (run.results[0].update_metrics if run.results else {}) if k != "step"]
+        fh.write(",".join(["seed", "update", "step", *names]) + "\n")
+        for r in run.results:
+            m = r.update_metrics
+            for i, step in enumerate(m.get("step", [])):
+                fh.write(",".join([str(r.seed), str(i), str(int(step)),
+                                   *(f"{float(m[n][i]):.6g}" for n in names)]) + "\n")
+    files.append(p)
+    return files
+
+
+def _check_db(path: Path) -> None:
+    """Refuse a --db that is not a symreward store (or cannot be created) before training."""
+    from symreward.store import Store, StoreError
+
+    try:
+        if path.exists():
+            Store.inspect(path)
+        elif not path.parent.is_dir():
+            raise StoreError(f"cannot create {str(path)!r}: directory {str(path.parent)!r} does not exist")
+    except StoreError as exc:
+        raise click.BadParameter(str(exc), param_hint="--db") from None
+
+
+def store_run(run: TrainRun, path: Path, group_label: str) -> int:
+    """Add ``run`` to the study store at ``path`` as a ``train`` run; returns its run_id."""
+    from symreward.store import Store
+
+    config = {"command": "train", "algo": run.algo, "env": run.env, "env_params": run.env_params,
+              "shaping": run.shaping,
+              "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
+              "seeds": run.seeds, "device": run.device, "config": run.config}
+    with Store.open(path, create=True) as store:
+        return store.record_trainings(group_label=group_label, algo=run.algo, env=run.env,
+                                      config=config, shaping=run.shaping, results=run.results,
+                                      seed=run.seeds[0] if run.seeds else 0)
+
+
+def _parse_clip(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: use LOW,HIGH, e.g. -1,1", param_hint="--shaping-clip") from None
+    if not lo <= hi:
+        raise click.BadParameter(f"{text!r}: LOW must be <= HIGH", param_hint="--shaping-clip")
+    return lo, hi
+
+
+@click.command("train")
+@click.option("--algo", type=click.Choice(["ppo", "dqn"]), default="ppo", show_default=True)
+@click.option("--env", "env_name", default="CartPole-v1", show_default=True,
+              help="CartPole or a variant (ShortPole, HighGravity, CartPole-HeavyCart-v1, ...).")
+@click.option("--shaping", "shaping_text", default="none", show_default=True,
+              help="'none', 'manual' (the thesis's hand-made function) or an expression (prefix or infix).")
+@click.option("--shaping-clip", "clip_text", default=None, metavar="LOW,HIGH",
+              help="Clip the shaping term to [LOW, HIGH].")
+@click.option("--steps", type=click.IntRange(min=1), default=500_000, show_default=True,
+              help="Env steps per seed.")
+@click.option("--seeds", "seeds_text", default="0-19", show_default=True, help="e.g. 0-19 or 0,3,7-9.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory for curves (npz, CSV), summary and resolved config (JSON).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
+@click.option("--device", default="cpu", show_default=True, help="torch device: cpu or cuda.")
+@click.option("--db", "db_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="SQLite study store to add this run to (created if missing).")
+@click.option("--group", "group_label", default="default", show_default=True,
+              help="Group label of the run in --db, e.g. 'B/none' or 'C/HighGravity/shaped'.")
+def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, steps: int,
+          seeds_text: str, out_dir: Path | None, as_json: bool, device: str,
+          db_path: Path | None, group_label: str) -> None:
+    """Train agents for several seeds at once (one population batch) and report per seed."""
+    try:
+        seeds = parse_seeds(seeds_text)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--seeds") from None
+    from symreward.envs import resolve_env
+    from symreward.expr import ExprError
+
+    try:
+        resolve_env(env_name)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--env") from None
+    try:
+        label, tree = resolve_shaping(shaping_text)
+    except ExprError as exc:
+        raise click.BadParameter(str(exc), param_hint="--shaping") from None
+    clip = _parse_clip(clip_text)
+    if db_path is not None:
+        _check_db(db_path)
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
+    try:
+        torch.device(device)
+    except RuntimeError as exc:
+        raise click.BadParameter(str(exc), param_hint="--device") from None
+    torch.set_num_threads(1)
+    min_steps = 512 if algo == "ppo" else 1
+    if steps < min_steps:
+        raise click.BadParameter(f"PPO needs at least {min_steps} steps (one rollout)", param_hint="--steps")
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=steps, unit="step", desc=f"{algo} x{len(seeds)}", disable=not sys.stdout.isatty(),
+               leave=False)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    try:
+        run = run_training(algo=algo, env=env_name, shaping_tree=tree, shaping_label=label, seeds=seeds,
+                           steps=steps, device=device, shaping_clip=clip, progress=progress)
+    finally:
+        bar.close()
+    summary = run.summary()
+    if out_dir is not None:
+        write_run_dir(run, out_dir)
+        summary["out"] = str(out_dir)
+    if db_path is not None:
+        summary["db"], summary["db_run_id"] = str(db_path), store_run(run, db_path, group_label)
+    if as_json:
+        click.echo(json.dumps(summary))
+        return
+    click.echo(f"{algo} on {run.env}, shaping {label}, {summary['total_steps']} steps per seed, "
+               f"{len(seeds)} seeds in {run.wall_time_s:.1f} s")
+    click.echo(f"{'seed':>6}  {'steps_to_475':>12}  {'final_mean_length':>17}")
+    for s in summary["seeds"]:
+        stt = "-" if s["steps_to_threshold"] is None else str(s["steps_to_threshold"])
+        click.echo(f"{s['seed']:>6}  {stt:>12}  {s['final_mean_length']:>17.1f}")
+    click.echo(f"solved (100-episode mean >= 475): {summary['solved']}/{len(seeds)}")
+    if out_dir is not None:
+        click.echo(f"wrote {out_dir}")
+    if db_path is not None:
+        click.echo(f"stored as run {summary['db_run_id']} (group {group_label!r}) in {db_path}")

@@ -1,0 +1,71 @@
+"""Entry point: train a population of agents of one algorithm in lockstep."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Literal
+
+import torch
+
+from symreward.rl.config import AgentSpec, DQNConfig, PPOConfig
+from symreward.rl.results import TrainingResult
+
+__all__ = ["train_population"]
+
+
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run with ``n`` torch intra-op threads (None: leave as is), then restore the setting."""
+    if n is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *,
+                     config: PPOConfig | DQNConfig | None = None, device: str = "cpu",
+                     progress: Callable[[int, int], None] | None = None,
+                     num_threads: int | None = 1) -> list[TrainingResult]:
+    """Train ``len(agents)`` independent agents at once; result k depends only on
+    ``(config, agents[k])`` (up to float rounding, see tests/test_rl_equivalence.py).
+
+    Args:
+        algo: "ppo" or "dqn".
+        agents: seed, shaping and env parameters of each agent.
+        config: hyperparameters (defaults: thesis appendix A).
+        device: torch device ("cpu" or "cuda").
+        progress: called as ``progress(agent_env_steps_done, agent_env_steps_total)``.
+        num_threads: torch intra-op threads while training (restored afterwards). 1 by default:
+            the small batched matmuls here run slower with more threads, and collapse when the
+            cores are shared (measured on the 2-vCPU reference machine). None leaves it alone.
+
+    Returns:
+        One :class:`TrainingResult` per agent, in order.
+    """
+    agents = list(agents)
+    if not agents:
+        raise ValueError("train_population needs at least one agent")
+    for a in agents:
+        if not isinstance(a, AgentSpec):
+            raise TypeError(f"agents must be AgentSpec, got {type(a).__name__}")
+    if algo == "ppo":
+        from symreward.rl.ppo import train_ppo
+
+        cfg = PPOConfig() if config is None else config
+        if not isinstance(cfg, PPOConfig):
+            raise TypeError("algo 'ppo' needs a PPOConfig")
+        return train_ppo(agents, cfg, device=device, progress=progress, num_threads=num_threads)
+    if algo == "dqn":
+        from symreward.rl.dqn import train_dqn
+
+        cfg = DQNConfig() if config is None else config
+        if not isinstance(cfg, DQNConfig):
+            raise TypeError("algo 'dqn' needs a DQNConfig")
+        return train_dqn(agents, cfg, device=device, progress=progress, num_threads=num_threads)
+    raise ValueError(f"algo must be 'ppo' or 'dqn', got {algo!r}")

@@ -1,0 +1,120 @@
+"""Per-agent training results and the episode bookkeeping that produces them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["TrainingResult", "steps_to_threshold", "final_mean_length", "EpisodeTracker",
+           "SOLVED_LENGTH", "WINDOW"]
+
+SOLVED_LENGTH = 475.0
+WINDOW = 100
+
+
+def steps_to_threshold(end_steps: np.ndarray, lengths: np.ndarray, *,
+                       threshold: float = SOLVED_LENGTH, window: int = WINDOW) -> int | None:
+    """First env step at which the mean of the last ``window`` episode lengths is >= threshold.
+
+    Needs a full window: the earliest possible hit is the end of episode ``window``.
+    end_steps (n,), lengths (n,). None if never reached.
+    """
+    lengths = np.asarray(lengths, dtype=np.float64)
+    end_steps = np.asarray(end_steps, dtype=np.int64)
+    if lengths.size == 0:
+        return None
+    csum = np.concatenate([[0.0], np.cumsum(lengths)])
+    idx = np.arange(1, lengths.size + 1)
+    lo = np.maximum(idx - window, 0)
+    means = (csum[idx] - csum[lo]) / (idx - lo)
+    hit = np.flatnonzero((means >= threshold) & (idx >= window))
+    return int(end_steps[hit[0]]) if hit.size else None
+
+
+def final_mean_length(lengths: np.ndarray, *, window: int = WINDOW) -> float:
+    """Mean of the last ``window`` episode lengths (or fewer); 0.0 with no finished episode."""
+    lengths = np.asarray(lengths, dtype=np.float64)
+    return float(lengths[-window:].mean()) if lengths.size else 0.0
+
+
+@dataclass
+class TrainingResult:
+    """What one agent's training produced (all metrics use the UNSHAPED env reward).
+
+    episode_end_steps: (n_episodes,) int64, the agent's env-step count when each episode ended.
+    episode_lengths: (n_episodes,) int64.
+    episode_returns: (n_episodes,) float64, unshaped return.
+    update_metrics: per update/train arrays: "step" plus PPO "value_loss", "entropy" or DQN
+        "td_loss", "q_mean".
+    params: final network weights, only with ``keep_params=True``: "<net>.W<i>" (in, out) and
+        "<net>.b<i>" (out,) for net "actor"/"critic" (PPO) or "q" (DQN).
+    """
+
+    seed: int
+    total_steps: int
+    episode_end_steps: np.ndarray
+    episode_lengths: np.ndarray
+    episode_returns: np.ndarray
+    update_metrics: dict[str, np.ndarray] = field(default_factory=dict)
+    steps_to_threshold: int | None = None
+    final_mean_length: float = 0.0
+    params: dict[str, np.ndarray] | None = None  # final weights when asked (keep_params=True)
+
+
+class EpisodeTracker:
+    """Collects finished episodes of K agents x E envs from whole rollout buffers.
+
+    Feed it chunks of per-step tensors (T, K, E); it keeps a running unshaped return per env and
+    records (end step, length, return) per agent. Env steps of an agent count all its E envs:
+    step t of a chunk starting at agent-step ``s0`` ends at agent-step ``s0 + (t + 1) * E``.
+    """
+
+    def __init__(self, num_agents: int, num_envs: int, *, device: torch.device) -> None:
+        self.K, self.E = num_agents, num_envs
+        self._carry = torch.zeros(num_agents, num_envs, dtype=torch.float64, device=device)
+        self._steps: list[list[np.ndarray]] = [[] for _ in range(num_agents)]
+        self._lengths: list[list[np.ndarray]] = [[] for _ in range(num_agents)]
+        self._returns: list[list[np.ndarray]] = [[] for _ in range(num_agents)]
+
+    def add(self, start_step: int, rewards: Tensor, done: Tensor, lengths: Tensor) -> None:
+        """rewards (T, K, E) unshaped, done (T, K, E) bool, lengths (T, K, E) int (0 if not done)."""
+        csum = torch.cumsum(rewards.to(torch.float64), dim=0) + self._carry
+        done_np = done.cpu().numpy()
+        if done_np.any():
+            t, k, e = np.nonzero(done_np)
+            cs = csum.cpu().numpy()
+            # return of an episode = cumulative reward at its end minus that at the previous end
+            order = np.lexsort((t, e, k))  # group by (k, e), time-ordered
+            t, k, e = t[order], k[order], e[order]
+            ends = cs[t, k, e]
+            same = np.zeros(t.size, dtype=bool)
+            same[1:] = (k[1:] == k[:-1]) & (e[1:] == e[:-1])
+            prev = np.where(same, np.concatenate([[0.0], ends[:-1]]), 0.0)
+            rets = ends - prev
+            lens = lengths.cpu().numpy()[t, k, e]
+            steps = start_step + (t + 1) * self.E
+            for kk in np.unique(k):
+                sel = np.flatnonzero(k == kk)
+                sel = sel[np.lexsort((e[sel], t[sel]))]
+                self._steps[kk].append(steps[sel].astype(np.int64))
+                self._lengths[kk].append(lens[sel].astype(np.int64))
+                self._returns[kk].append(rets[sel].astype(np.float64))
+            # new carry: reward accumulated after the last episode end in each env
+            last_t = np.full((self.K, self.E), -1, dtype=np.int64)
+            np.maximum.at(last_t, (k, e), t)
+            last = torch.from_numpy(last_t).to(csum.device)
+            at_end = torch.gather(csum, 0, last.clamp(min=0).unsqueeze(0)).squeeze(0)
+            base = torch.where(last >= 0, at_end, torch.zeros_like(at_end))
+            self._carry = csum[-1] - base
+        else:
+            self._carry = csum[-1]
+
+    def episodes(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(end_steps int64, lengths int64, returns float64) of agent k, time-ordered."""
+        def cat(chunks: list[np.ndarray], dtype: type) -> np.ndarray:
+            return np.concatenate(chunks).astype(dtype) if chunks else np.zeros(0, dtype=dtype)
+        return (cat(self._steps[k], np.int64), cat(self._lengths[k], np.int64),
+                cat(self._returns[k], np.float64))
