@@ -17,16 +17,15 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import importlib.metadata
 import json
 import os
-import platform
 import sqlite3
-import subprocess
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from symreward.provenance import git_sha, package_versions
 
 __all__ = [
     "APP",
@@ -36,8 +35,6 @@ __all__ = [
     "EvaluationRecord",
     "StoredResult",
     "Store",
-    "package_versions",
-    "git_sha",
 ]
 
 APP = "symreward"
@@ -90,33 +87,6 @@ class StoreError(Exception):
 
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python and the packages a result depends on (importlib.metadata)."""
-    out = {"python": platform.python_version()}
-    for name in ("symreward", "numpy", "torch", "deap", "gymnasium", "sympy", "scipy"):
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            pass
-    return out
-
-
-def git_sha() -> str | None:
-    """HEAD of the git checkout the package runs from, or None (not a checkout, no git)."""
-    root = Path(__file__).resolve().parent.parent
-    if not (root / ".git").exists():
-        return None
-    try:
-        done = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"],
-            capture_output=True, text=True, timeout=5, check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    sha = done.stdout.strip()
-    return sha if done.returncode == 0 and sha else None
 
 
 @dataclass(frozen=True)

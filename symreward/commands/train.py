@@ -8,7 +8,6 @@ plug in after :func:`run_training`, which returns everything a run needs to be r
 from __future__ import annotations
 
 import json
-import platform
 import sys
 import time
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ from typing import Any
 import click
 
 __all__ = ["train", "parse_seeds", "resolve_shaping", "run_training", "TrainRun", "write_run_dir",
-           "package_versions", "store_run"]
+           "store_run"]
 
 MAX_SEEDS = 4096
 
@@ -63,19 +62,6 @@ def resolve_shaping(text: str) -> tuple[str, Any]:
     return to_prefix(tree), tree
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of the packages a run's numbers depend on."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for name in ("symreward", "torch", "numpy", "gymnasium", "deap"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:  # pragma: no cover
-            out[name] = "not installed"
-    return out
-
-
 @dataclass
 class TrainRun:
     """Everything one ``symreward train`` produced: inputs (resolved) and per-seed results."""
@@ -113,6 +99,7 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
                  progress: Any = None) -> TrainRun:
     """Train ``seeds`` as one population (library call behind the command)."""
     from symreward.envs import resolve_env
+    from symreward.provenance import package_versions
     from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping, config_to_dict, train_population
 
     canonical, params = resolve_env(env)
