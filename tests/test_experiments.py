@@ -107,7 +107,9 @@ def _ctx(db, calls, **kw):
 def test_b_runs_searches_then_every_approach_and_resumes(tmp_path):
     db = tmp_path / "b.db"
     calls: list[int] = []
-    summary = run_experiment(_tiny_b(), _ctx(db, calls))
+    log: list[str] = []
+    summary = run_experiment(_tiny_b(), _ctx(db, calls, echo=log.append))
+    assert any("B/ppo/search-evolve run 1 generation 2/2: best" in line for line in log)
     groups = [s["group"] for s in summary["stages"]]
     assert groups == [g for _, g in planned_groups(_tiny_b())]
     assert calls == [8]  # 4 approaches x 2 seeds trained as one population batch

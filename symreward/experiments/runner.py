@@ -123,12 +123,21 @@ def _search(exp: Experiment, ctx: ExperimentContext, kind: str, group: str,
              f"{cfg.search.generations} evaluations" + (" (resuming)" if started else ""))
     evaluator = _evaluator(ctx, cfg)
     try:
-        result = run_study(cfg, ctx.db, kind=kind, evaluator=evaluator, resume=started)
+        result = run_study(cfg, ctx.db, kind=kind, evaluator=evaluator, resume=started,
+                           on_generation=lambda rep: _echo_generation(ctx, group, rep))
     except StoreError as exc:
         raise ExperimentError(str(exc)) from None
     best = result.best or {}
     return {"kind": kind, "group": group, "evaluations": result.evaluations,
             "reused": result.reused, "best_expr": best.get("expr"), "best_fitness": best.get("fitness")}
+
+
+def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
+    if rep.stats is not None:
+        s = rep.stats
+        ctx.echo(f"  {group} run {rep.run_index + 1} generation {rep.generation + 1}/{rep.generations}:"
+                 f" best {s['best']:.1f}, mean {s['mean']:.1f}, trained {s['trained']},"
+                 f" reused {s['reused']}, {rep.wall_s:.1f} s")
 
 
 def _approaches(exp: Experiment, ctx: ExperimentContext, algo: str) -> list[dict[str, Any]]:
