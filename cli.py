@@ -14,6 +14,7 @@ from symreward.commands.experiment import experiment
 from symreward.commands.expr import expr
 from symreward.commands.train import train
 from symreward.commands.bench import bench
+from symreward.commands.bench_backends import bench_backends
 from analysis.commands import analyze, inspect_cmd
 
 
@@ -29,6 +30,7 @@ main.add_command(expr)
 main.add_command(experiment)
 main.add_command(train)
 main.add_command(bench)
+main.add_command(bench_backends)
 main.add_command(analyze)
 main.add_command(inspect_cmd)
 

@@ -161,6 +161,11 @@ class TrainingConfig:
     is ``dqn_phase_steps`` env steps. The thesis's default evaluation is 50 PPO phases = 25,600
     steps. ``shaping_clip`` is ``[]`` (no clipping) or ``[low, high]``. ``max_batch`` (agents per
     ``train_population`` call) only changes speed and memory, never results.
+
+    ``backend`` (where candidates train: ``inprocess``, ``processes`` or ``ray``, see
+    :mod:`symreward.backends`), ``workers`` (processes, or Ray batches per generation; 0 = one
+    per usable CPU, or the Ray cluster's CPUs) and ``ray_address`` (``""`` = ``$RAY_ADDRESS`` or
+    a local Ray) change speed only, like ``max_batch``.
     """
 
     algo: str = field(default="ppo", metadata=_meta("choice:ppo,dqn"))
@@ -169,6 +174,9 @@ class TrainingConfig:
     shaping_clip: tuple[float, ...] = field(default=(), metadata=_meta("clip"))
     device: str = field(default="cpu", metadata=_meta("nonempty"))
     max_batch: int = field(default=64, metadata=_meta(">=1"))
+    backend: str = field(default="inprocess", metadata=_meta("choice:inprocess,processes,ray"))
+    workers: int = field(default=0, metadata=_meta(">=0", "0 = one per usable CPU"))
+    ray_address: str = ""
     ppo: PPOSection = field(default_factory=PPOSection)
     dqn: DQNSection = field(default_factory=DQNSection)
 
@@ -205,7 +213,9 @@ QUICK_PRESET: Mapping[str, Any] = {
 """``--quick``: 288 evaluations of 25 PPO phases (12,800 steps each); under a minute on one core
 of this project's 2-core machine (about half the evaluations are reused duplicates)."""
 
-EXECUTION_KEYS: frozenset[str] = frozenset({"training.max_batch"})
+EXECUTION_KEYS: frozenset[str] = frozenset(
+    {"training.max_batch", "training.backend", "training.workers", "training.ray_address"}
+)
 """Keys that change speed only; ``--resume`` accepts a different value for them."""
 
 

@@ -176,3 +176,26 @@ def test_cli_list_show_and_bad_input():
     assert res.exit_code == 2 and "scale" in res.output
     res = runner.invoke(main, ["experiment", "run", "C", "--db", "x.db", "--expr", "os.system(1)"])
     assert res.exit_code == 2 and "position" in res.output
+
+
+def test_searches_train_on_the_configured_backend(tmp_path, monkeypatch):
+    import symreward.backends as backends
+
+    seen: list[str] = []
+
+    class Closing(SyntheticEvaluator):
+        closed = 0
+
+        def close(self):
+            Closing.closed += 1
+
+    def fake_make_evaluator(cfg):
+        seen.append(cfg.training.backend)
+        return Closing(phase_steps=512, n_phases=4)
+
+    monkeypatch.setattr(backends, "make_evaluator", fake_make_evaluator)
+    calls: list[int] = []
+    ctx = ExperimentContext(db=tmp_path / "b.db", train=_fake_train(calls),
+                            overrides=("training.phases=4", "training.backend=processes"))
+    run_experiment(_tiny_b(), ctx)
+    assert seen == ["processes", "processes"] and Closing.closed == 2

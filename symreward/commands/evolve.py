@@ -26,6 +26,14 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--db", required=True, type=click.Path(dir_okay=False),
                      help="SQLite store to write (created if missing)."),
         click.option("--resume", is_flag=True, help="Continue the runs of this group in --db."),
+        click.option("--backend", type=click.Choice(["inprocess", "processes", "ray"]), default=None,
+                     help="Where candidates train (training.backend; results are the same)."),
+        click.option("--workers", type=click.IntRange(min=0), default=None,
+                     help="Worker processes or Ray batches per generation; 0 = one per CPU "
+                          "(training.workers)."),
+        click.option("--ray-address", default=None, metavar="ADDR",
+                     help="Ray cluster to join, e.g. auto or ray://host:10001 "
+                          "(training.ray_address; default: $RAY_ADDRESS or a local Ray)."),
         click.option("--quick", is_flag=True, help="Small preset that finishes in a few minutes."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end."),
     ]
@@ -35,10 +43,10 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _make_evaluator(cfg: Any) -> Any:
-    """The in-process population-batched trainer (tests replace this function)."""
-    from symreward.search.evaluation import TrainingEvaluator
+    """The evaluator of ``training.backend`` (tests replace this function)."""
+    from symreward.backends import make_evaluator
 
-    return TrainingEvaluator.from_config(cfg)
+    return make_evaluator(cfg)
 
 
 def _resolve(params: dict[str, Any]) -> Any:
@@ -51,6 +59,9 @@ def _resolve(params: dict[str, Any]) -> Any:
         "runs": params["runs"],
         "group": params["group"],
         "search.seed_exprs": list(params["seed_exprs"]) or None,
+        "training.backend": params["backend"],
+        "training.workers": params["workers"],
+        "training.ray_address": params["ray_address"],
     }
     try:
         cfg = load_config(path=params["config_path"], overrides=params["overrides"],
@@ -101,6 +112,7 @@ def _simplified(expr: str) -> str:
 
 
 def _run(kind: str, params: dict[str, Any]) -> None:
+    from symreward.backends import BackendError
     from symreward.search.loop import check_study, run_study
     from symreward.store import StoreError
 
@@ -114,6 +126,8 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         evaluator = _make_evaluator(cfg)
     except (ValueError, TypeError) as exc:
         raise click.UsageError(f"training config: {exc}") from None
+    except BackendError as exc:
+        raise click.UsageError(str(exc)) from None
     import torch
 
     torch.set_num_threads(1)
@@ -123,6 +137,8 @@ def _run(kind: str, params: dict[str, Any]) -> None:
                            on_generation=progress)
     except StoreError as exc:
         raise click.UsageError(str(exc)) from None
+    except BackendError as exc:
+        raise click.ClickException(str(exc)) from None
     except KeyboardInterrupt:
         progress.close()
         click.echo(f"interrupted: {db} keeps every finished generation; continue with --resume",
@@ -130,6 +146,9 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         raise SystemExit(130) from None
     finally:
         progress.close()
+        close = getattr(evaluator, "close", None)
+        if close is not None:
+            close()
     best = result.best
     simplified = _simplified(best["expr"]) if best else None
     if params["as_json"]:

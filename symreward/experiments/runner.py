@@ -32,7 +32,7 @@ class ExperimentContext:
     """How an experiment runs; nothing here changes its results.
 
     ``make_evaluator(cfg)`` builds the search's evaluator for a :class:`symreward.config.RunConfig`
-    (default: in-process population-batched training). ``train(algo, agents, config)`` trains
+    (default: the backend its ``training.backend`` names, e.g. ``--set training.backend=processes``). ``train(algo, agents, config)`` trains
     final agents (default :func:`symreward.rl.train_population`). ``overrides``: extra ``--set``
     items applied to every search config. ``expr``: C's function (default: B's best).
     """
@@ -127,6 +127,9 @@ def _search(exp: Experiment, ctx: ExperimentContext, kind: str, group: str,
                            on_generation=lambda rep: _echo_generation(ctx, group, rep))
     except StoreError as exc:
         raise ExperimentError(str(exc)) from None
+    finally:
+        if hasattr(evaluator, "close"):
+            evaluator.close()
     best = result.best or {}
     return {"kind": kind, "group": group, "evaluations": result.evaluations,
             "reused": result.reused, "best_expr": best.get("expr"), "best_fitness": best.get("fitness")}
@@ -257,8 +260,12 @@ def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment,
 
 
 def _evaluator(ctx: ExperimentContext, cfg: Any) -> Any:
+    """The search's evaluator: ``ctx.make_evaluator`` or the backend ``training.backend`` names."""
     if ctx.make_evaluator is not None:
         return ctx.make_evaluator(cfg)
-    from symreward.search.evaluation import TrainingEvaluator
+    from symreward.backends import BackendError, make_evaluator
 
-    return TrainingEvaluator.from_config(cfg)
+    try:
+        return make_evaluator(cfg)
+    except BackendError as exc:
+        raise ExperimentError(str(exc)) from None

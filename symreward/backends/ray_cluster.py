@@ -1,0 +1,160 @@
+"""Ray: each Ray task trains one population batch; the driver collects them with ``ray.wait``.
+
+The driver (the ``evolve`` process) is the only one that touches the store: tasks take JSON text
+(spec + prefix expressions + seeds) and give JSON text back, and :func:`symreward.search.
+run_study` commits each generation once all of its batches are in. A task whose worker dies is
+re-run by Ray (``max_retries``); the driver fills one slot per batch, so an evaluation is never
+lost or counted twice, and a generation interrupted for good is simply trained again on
+``--resume``.
+
+Workers import ``symreward`` themselves: on a cluster, install the same version on every node.
+``ray`` is an optional dependency (``pip install 'symreward[ray]'``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from symreward.backends.errors import BackendError
+from symreward.backends.payload import EvalResult, assemble, batch_tasks, decode_results
+from symreward.backends.worker import train_batch
+
+__all__ = ["RayEvaluator", "import_ray"]
+
+
+def import_ray() -> Any:
+    """The ``ray`` module.
+
+    Raises:
+        BackendError: ray is not installed.
+    """
+    try:
+        import ray
+    except ImportError:
+        raise BackendError(
+            "backend 'ray' needs the ray package: pip install 'symreward[ray]' (or 'ray>=2.9')"
+        ) from None
+    return ray
+
+
+class RayEvaluator:
+    """An :class:`~symreward.search.evaluation.Evaluator` that runs batches as Ray tasks.
+
+    Args:
+        spec: the training spec (see :mod:`symreward.backends.payload`).
+        workers: batches per generation to spread over the cluster (0: the cluster's CPUs).
+        max_batch: most agents per batch.
+        address: cluster to join (``ray.init(address=...)``); ``""`` joins ``$RAY_ADDRESS`` if
+            set, else starts a local Ray with ``workers`` CPUs (all CPUs for 0). Ignored when Ray
+            is already initialised in this process.
+        max_retries: Ray re-runs a task this often when its worker process dies.
+        task: the module-level function a task runs on one payload (JSON text in and out).
+    """
+
+    def __init__(
+        self,
+        *,
+        spec: dict[str, Any],
+        workers: int = 0,
+        max_batch: int = 64,
+        address: str = "",
+        max_retries: int = 3,
+        task: Callable[[str], str] = train_batch,
+    ) -> None:
+        if workers < 0:
+            raise ValueError(f"workers must be >= 0, got {workers}")
+        self.spec = spec
+        self.workers = workers
+        self.max_batch = max_batch
+        self.address = address
+        self.max_retries = max_retries
+        self.task = task
+        self._remote: Any = None
+        self._owns_ray = False
+
+    def start(self) -> None:
+        """Connect to (or start) Ray now; otherwise the first :meth:`train` does.
+
+        Raises:
+            BackendError: ray is missing or the cluster cannot be reached.
+        """
+        if self._remote is not None:
+            return
+        ray = import_ray()
+        if not ray.is_initialized():
+            joining = bool(self.address or os.environ.get("RAY_ADDRESS"))
+            kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "warning"}
+            if not joining and self.workers:
+                kwargs["num_cpus"] = self.workers
+            try:
+                ray.init(address=self.address or None, **kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = self.address or os.environ.get("RAY_ADDRESS") or "a local Ray"
+                raise BackendError(f"cannot start or reach Ray at {where!r}: {exc}") from None
+            self._owns_ray = True
+        self._remote = ray.remote(num_cpus=1, max_retries=self.max_retries)(self.task)
+
+    def batch_count(self) -> int:
+        """Batches a generation is split into at least: ``workers``, or the cluster's CPUs."""
+        if self.workers:
+            return self.workers
+        ray = import_ray()
+        return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def train(self, jobs: Sequence[Any]) -> list[EvalResult]:
+        """Results in job order; see :class:`~symreward.search.evaluation.Evaluator`.
+
+        Raises:
+            BackendError: a task's worker died more than ``max_retries`` times.
+        """
+        self.start()
+        ray = import_ray()
+        batches, payloads = batch_tasks(
+            self.spec, jobs, workers=self.batch_count(), max_batch=self.max_batch
+        )
+        refs = {self._remote.remote(p): b for b, p in enumerate(payloads)}
+        pending = list(refs)
+        done: dict[int, list[EvalResult]] = {}
+        try:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                for ref in ready:
+                    b = refs[ref]
+                    if b in done:  # cannot happen with Ray's semantics; never store twice
+                        raise RuntimeError(f"batch {b} came back twice")
+                    done[b] = decode_results(ray.get(ref))
+        except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                ray.exceptions.OutOfMemoryError, ray.exceptions.ObjectLostError) as exc:
+            self._cancel(pending)
+            raise BackendError(
+                f"Ray lost the worker of one batch {self.max_retries + 1} times "
+                f"({type(exc).__name__}); the generation was not stored (continue with --resume)"
+            ) from None
+        except BaseException:
+            self._cancel(pending)
+            raise
+        return assemble(jobs, batches, done)
+
+    def close(self) -> None:
+        """Shut Ray down if this evaluator started it (idempotent)."""
+        if self._owns_ray:
+            import_ray().shutdown()
+            self._owns_ray = False
+        self._remote = None
+
+    def __enter__(self) -> RayEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @staticmethod
+    def _cancel(refs: Sequence[Any]) -> None:
+        ray = import_ray()
+        for ref in refs:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # already finished or gone: nothing to stop
+                pass

@@ -1,0 +1,89 @@
+"""The function a worker process or Ray task runs: one population batch, JSON in, JSON out.
+
+Importing this module is cheap (no torch); the trainer is imported on the first task.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from typing import Any
+
+from symreward.backends.payload import decode_task, encode_results
+
+__all__ = ["train_batch", "init_worker", "ping"]
+
+
+def init_worker(preload_training: bool = False) -> None:
+    """Set up a local worker process: one torch intra-op thread (two are slower on the shared
+    cores measured here; training also runs with ``num_threads=1``), Ctrl-C left to the driver,
+    which stops the pool itself, and with ``preload_training`` torch and the trainer imported
+    now rather than in the first task."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if preload_training:
+        import torch
+
+        import symreward.rl  # noqa: F401
+
+        torch.set_num_threads(1)
+
+
+def ping() -> int:
+    """A no-op task (its process id), to wait until a worker is up."""
+    return os.getpid()
+
+
+def train_batch(payload: str) -> str:
+    """Train one batch task (see :mod:`symreward.backends.payload`) and return its results.
+
+    The expressions are parsed with :func:`symreward.expr.parse_expr` (a whitelist parser);
+    result ``k`` belongs to job ``k``.
+
+    Raises:
+        ValueError: a malformed task, an unknown trainer or an expression that does not parse.
+    """
+    from symreward.expr import default_pset, parse_expr
+    from symreward.search.evaluation import TrainJob
+
+    spec, jobs = decode_task(payload)
+    pset = default_pset()
+    train_jobs = [TrainJob(parse_expr(prefix, pset), seed) for prefix, seed in jobs]
+    trainer = spec.get("trainer")
+    if trainer == "rl":
+        results = _train_rl(spec, train_jobs)
+    elif trainer == "synthetic":
+        from symreward.search.evaluation import SyntheticEvaluator
+
+        results = SyntheticEvaluator(
+            phase_steps=int(spec["phase_steps"]), n_phases=int(spec["n_phases"]),
+            delay_s=float(spec.get("delay_s", 0.0)),
+        ).train(train_jobs)
+    else:
+        raise ValueError(f"unknown trainer {trainer!r} in batch task (known: rl, synthetic)")
+    return encode_results(results)
+
+
+def _train_rl(spec: dict[str, Any], jobs: list[Any]) -> list[Any]:
+    import torch
+
+    from symreward.envs.params import CartPoleParams
+    from symreward.rl import DQNConfig, PPOConfig
+
+    torch.set_num_threads(1)
+    from symreward.search.evaluation import TrainingEvaluator
+
+    algo = spec["algo"]
+    if algo not in ("ppo", "dqn"):
+        raise ValueError(f"unknown algo {algo!r} in batch task")
+    rl_cls = PPOConfig if algo == "ppo" else DQNConfig
+    rl_config = rl_cls(**{k: tuple(v) if isinstance(v, list) else v
+                          for k, v in spec["rl_config"].items()})
+    clip = spec.get("clip")
+    evaluator = TrainingEvaluator(
+        algo=algo, rl_config=rl_config, env_params=CartPoleParams(**spec["env"]),
+        clip=None if clip is None else (float(clip[0]), float(clip[1])),
+        device=str(spec.get("device", "cpu")), max_batch=max(1, len(jobs)),
+    )
+    return evaluator.train(jobs)
