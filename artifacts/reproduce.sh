@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The exact commands that produced artifacts/ (run from the repository root with the venv active).
-# Two stores so that the two chains can run side by side, one per core:
+# Three stores, so that the chains can run side by side, one per core:
 #   bc.db: B with its searches at scale 0.1 (population 50 x 15 generations, 1 run per search)
 #          and final trainings of 10 seeds x 500k steps; then C on all 8 envs, 10 seeds x 500k.
+#   c_thesis.db: C with the thesis's published function mul(theta, sub(sub(theta, omega), omega)).
 #   a.db:  A1-A4 at scale 0.01 (populations 4-5, the thesis's generations and 10 runs) with a
 #          16-phase (8,192-step) fitness training instead of 50 phases.
 set -euo pipefail
@@ -13,6 +14,10 @@ bc() {
   symreward experiment run B --db "$DIR/bc.db" --scale 0.1 --final-seeds 10 --final-steps 500000 --resume
   symreward experiment run C --db "$DIR/bc.db" --final-seeds 10 --final-steps 500000 --resume
 }
+c_thesis() {  # C again, with the thesis's published evolved function instead of B's best
+  symreward experiment run C --db "$DIR/c_thesis.db" --final-seeds 10 --final-steps 500000 \
+    --expr "mul(theta, sub(sub(theta, omega), omega))" --resume
+}
 a() {
   for name in A1 A2 A3 A4; do
     symreward experiment run "$name" --db "$DIR/a.db" --scale 0.01 --set training.phases=16 --resume
@@ -21,11 +26,12 @@ a() {
 case "${1:-all}" in
   bc) bc ;;
   a) a ;;
+  c_thesis) c_thesis ;;
   analyze) ;;
-  all) bc & a & wait ;;
+  all) bc & (a; c_thesis) & wait ;;
 esac
 if [ "${1:-all}" = analyze ] || [ "${1:-all}" = all ]; then
-  for s in bc a; do
+  for s in bc a c_thesis; do
     mkdir -p "$OUT/$s"
     symreward analyze "$DIR/$s.db" --stats --latex "$OUT/$s/tables" --figures "$OUT/$s/figures" --json > "$OUT/$s/summary.json"
   done
