@@ -67,6 +67,14 @@ def main() -> None:
                            if s["group"].startswith("C/")})
         for v in variants:
             arms_table(rep, f"C/{v}", "none", ["shaped"])
+        # analyze's families are per variant (one comparison each); correct across the 8 here
+        from statsmodels.stats.multitest import multipletests
+
+        conv = _convergence(rep)
+        raw = [conv[(f"C/{v}/none", f"C/{v}/shaped")]["logrank_p"] for v in variants]
+        holm = multipletests(raw, method="holm")[1]
+        print("log-rank p, Holm across the variants: "
+              + ", ".join(f"{v} {_fmt_p(h)}" for v, h in zip(variants, holm)))
     a = _load("a")
     print("\n== A ==")
     for s in a["evolution"]["summary"]:
