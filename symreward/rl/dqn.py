@@ -23,7 +23,7 @@ from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, DQNConfig
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
-from symreward.rl.results import EpisodeTracker, TrainingResult, final_mean_length, steps_to_threshold
+from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
 from symreward.rl.rng import AgentStreams
 from symreward.rl.shaping import PopulationShaping
 
@@ -217,15 +217,7 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
 
     td_a = td_all[:, :trains].cpu().numpy().astype(np.float64)
     q_a = q_all[:, :trains].cpu().numpy().astype(np.float64)
-    step_arr = np.asarray(train_steps, dtype=np.int64)
-    results = []
-    for k, spec in enumerate(agents):
-        end_steps, lengths, rets = tracker.episodes(k)
-        results.append(TrainingResult(
-            seed=spec.seed, total_steps=total, episode_end_steps=end_steps,
-            episode_lengths=lengths, episode_returns=rets,
-            update_metrics={"step": step_arr.copy(), "td_loss": td_a[k], "q_mean": q_a[k]},
-            steps_to_threshold=steps_to_threshold(end_steps, lengths),
-            final_mean_length=final_mean_length(lengths),
-            params=qnet.net_arrays(k, "q") if keep_params else None))
-    return results
+    return collect_results([a.seed for a in agents], tracker, total_steps=total,
+                           steps=np.asarray(train_steps, dtype=np.int64),
+                           metrics={"td_loss": td_a, "q_mean": q_a},
+                           params_of=(lambda k: qnet.net_arrays(k, "q")) if keep_params else None)

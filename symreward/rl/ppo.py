@@ -26,7 +26,7 @@ from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, PPOConfig
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
-from symreward.rl.results import EpisodeTracker, TrainingResult, final_mean_length, steps_to_threshold
+from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
 from symreward.rl.rng import AgentStreams
 from symreward.rl.shaping import PopulationShaping
 
@@ -242,16 +242,10 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
 
     vl = vl_all.cpu().numpy().astype(np.float64)
     en = en_all.cpu().numpy().astype(np.float64)
-    step_arr = np.asarray(steps, dtype=np.int64)
-    results = []
-    for k, spec in enumerate(agents):
-        end_steps, lengths, rets = tracker.episodes(k)
-        results.append(TrainingResult(
-            seed=spec.seed, total_steps=total, episode_end_steps=end_steps,
-            episode_lengths=lengths, episode_returns=rets,
-            update_metrics={"step": step_arr.copy(), "value_loss": vl[k], "entropy": en[k]},
-            steps_to_threshold=steps_to_threshold(end_steps, lengths),
-            final_mean_length=final_mean_length(lengths),
-            params=({**net.net_arrays(2 * k, "actor"), **net.net_arrays(2 * k + 1, "critic", out_cols=1)}
-                    if keep_params else None)))
-    return results
+    def params_of(k: int) -> dict[str, np.ndarray]:
+        return {**net.net_arrays(2 * k, "actor"), **net.net_arrays(2 * k + 1, "critic", out_cols=1)}
+
+    return collect_results([a.seed for a in agents], tracker, total_steps=total,
+                           steps=np.asarray(steps, dtype=np.int64),
+                           metrics={"value_loss": vl, "entropy": en},
+                           params_of=params_of if keep_params else None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -9,7 +10,7 @@ import torch
 from torch import Tensor
 
 __all__ = ["TrainingResult", "steps_to_threshold", "final_mean_length", "EpisodeTracker",
-           "SOLVED_LENGTH", "WINDOW"]
+           "collect_results", "SOLVED_LENGTH", "WINDOW"]
 
 SOLVED_LENGTH = 475.0
 WINDOW = 100
@@ -118,3 +119,25 @@ class EpisodeTracker:
             return np.concatenate(chunks).astype(dtype) if chunks else np.zeros(0, dtype=dtype)
         return (cat(self._steps[k], np.int64), cat(self._lengths[k], np.int64),
                 cat(self._returns[k], np.float64))
+
+
+def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_steps: int,
+                    steps: np.ndarray, metrics: Mapping[str, np.ndarray],
+                    params_of: Callable[[int], dict[str, np.ndarray]] | None = None,
+                    ) -> list[TrainingResult]:
+    """One :class:`TrainingResult` per agent from a finished population run.
+
+    steps (n_updates,) int64: env step of each update; metrics: name -> (K, n_updates) float64;
+    params_of(k): agent k's final weights (None: not kept).
+    """
+    results = []
+    for k, seed in enumerate(seeds):
+        end_steps, lengths, rets = tracker.episodes(k)
+        results.append(TrainingResult(
+            seed=seed, total_steps=total_steps, episode_end_steps=end_steps,
+            episode_lengths=lengths, episode_returns=rets,
+            update_metrics={"step": steps.copy(), **{name: m[k] for name, m in metrics.items()}},
+            steps_to_threshold=steps_to_threshold(end_steps, lengths),
+            final_mean_length=final_mean_length(lengths),
+            params=params_of(k) if params_of is not None else None))
+    return results
