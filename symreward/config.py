@@ -132,6 +132,9 @@ class PPOSection:
     clip_vloss: bool = True
     hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
     adam_eps: float = field(default=1e-5, metadata=_meta(">0.0"))
+    precision: str = field(default="auto", metadata=_meta(
+        "choice:auto,bf16,fp32", "hidden matmuls of the fused CPU kernels; auto = bf16 where "
+        "the CPU has AMX or AVX512-BF16 (the resolved value is stored with each run)"))
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,9 @@ class DQNSection:
     learning_starts: int = field(default=10_000, metadata=_meta(">=0"))
     hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
     adam_eps: float = field(default=1e-8, metadata=_meta(">0.0"))
+    precision: str = field(default="auto", metadata=_meta(
+        "choice:auto,bf16,fp32", "hidden matmuls of the fused CPU kernels; auto = bf16 where "
+        "the CPU has AMX or AVX512-BF16 (the resolved value is stored with each run)"))
 
 
 @dataclass(frozen=True)

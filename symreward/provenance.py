@@ -7,14 +7,27 @@ import platform
 import subprocess
 from pathlib import Path
 
-__all__ = ["package_versions", "git_sha"]
+__all__ = ["package_versions", "git_sha", "cpu_has_bf16_matmul"]
 
 _PACKAGES = ("symreward", "numpy", "torch", "deap", "gymnasium", "sympy", "scipy")
 
 
+def cpu_has_bf16_matmul() -> bool:
+    """Whether this CPU has bf16 matrix instructions (AMX-BF16 or AVX512-BF16): what training
+    precision "auto" resolves to (symreward.rl.fused.resolve_precision)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((ln for ln in f if ln.startswith("flags")), "")
+    except OSError:
+        return False
+    return any(flag in flags.split() for flag in ("amx_bf16", "avx512_bf16"))
+
+
 def package_versions() -> dict[str, str]:
-    """Versions of Python and the packages a result depends on (importlib.metadata)."""
-    out = {"python": platform.python_version()}
+    """Versions of Python and the packages a result depends on (importlib.metadata), plus what
+    training precision "auto" means on this machine (``auto_precision``)."""
+    out = {"python": platform.python_version(),
+           "auto_precision": "bf16" if cpu_has_bf16_matmul() else "fp32"}
     for name in _PACKAGES:
         try:
             out[name] = importlib.metadata.version(name)

@@ -82,6 +82,20 @@ def test_bench_json_shape() -> None:
         c = out["ceiling"][algo]
         assert c["env_steps_per_s"] == pytest.approx(out["ceiling"]["gemm_flops_per_s"] / c["flops_per_env_step"])
     assert out["ceiling"]["ppo"]["flops_per_env_step"] == pytest.approx(227_269, rel=1e-3)
+    from symreward.rl.fused import resolve_precision
+    from symreward.rl.native.build import _compiler
+
+    if _compiler() is not None:
+        assert out["implementation"] == {"kernels": "fused C", "precision": resolve_precision("auto")}
+
+
+def test_bench_reference_implementation_is_reported() -> None:
+    r = _run("bench", "--json", "--agents", "2", "--steps", "1024", "--repeats", "1",
+             "--algo", "ppo", "--implementation", "torch")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    assert out["implementation"] == {"kernels": "torch", "precision": "fp32"}
+    assert "dqn" not in out and out["ppo"][0]["env_steps_per_s"] > 0
 
 
 def test_bench_bad_agents_exit_2() -> None:

@@ -2,7 +2,8 @@
 
 Tolerance: episodes (end steps, lengths, returns) are identical; parameters agree to 1e-6
 absolute and per-update metrics to 1e-5 relative. The differences that do occur (~3e-8) are
-float rounding of batched matmuls whose batch size differs.
+float rounding of batched matmuls whose batch size differs. Checked for each implementation:
+the fused kernels in bf16 and in fp32, and the torch fallback.
 """
 
 from __future__ import annotations
@@ -40,21 +41,37 @@ def _assert_same(pop, solo) -> None:
                                    rtol=METRIC_RTOL, atol=1e-7)
 
 
-def test_ppo_agent_in_population_equals_solo() -> None:
-    cfg = PPOConfig(total_timesteps=512 * 3)
-    pop = train_ppo(SPECS, cfg, keep_params=True, agent_group=2)  # agent 4 alone in its group
+IMPLS = ["bf16", "fp32", "torch"]
+
+
+def _precision(impl: str) -> str:
+    return "fp32" if impl == "torch" else impl
+
+
+def _implementation(impl: str) -> str:
+    return "torch" if impl == "torch" else "auto"
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_ppo_agent_in_population_equals_solo(impl: str) -> None:
+    cfg = PPOConfig(total_timesteps=512 * 3, precision=_precision(impl))
+    how = _implementation(impl)
+    pop = train_ppo(SPECS, cfg, keep_params=True, agent_group=2, implementation=how)  # agent 4 alone
     for k in (1, 4):
-        solo = train_ppo([SPECS[k]], cfg, keep_params=True)[0]
+        solo = train_ppo([SPECS[k]], cfg, keep_params=True, implementation=how)[0]
         _assert_same(pop[k], solo)
         assert pop[k].update_metrics["value_loss"].shape == (3,)
 
 
-def test_dqn_agent_in_population_equals_solo() -> None:
+@pytest.mark.parametrize("impl", IMPLS)
+def test_dqn_agent_in_population_equals_solo(impl: str) -> None:
     # small buffer so it wraps; target copied every 20 trains
-    cfg = DQNConfig(total_timesteps=1500, learning_starts=300, buffer_size=500, target_network_frequency=20)
-    pop = train_dqn(SPECS, cfg, keep_params=True, agent_group=2)  # agent 4 alone in its group
+    cfg = DQNConfig(total_timesteps=1500, learning_starts=300, buffer_size=500,
+                    target_network_frequency=20, precision=_precision(impl))
+    how = _implementation(impl)
+    pop = train_dqn(SPECS, cfg, keep_params=True, agent_group=2, implementation=how)  # agent 4 alone
     for k in (0, 4):
-        solo = train_dqn([SPECS[k]], cfg, keep_params=True)[0]
+        solo = train_dqn([SPECS[k]], cfg, keep_params=True, implementation=how)[0]
         _assert_same(pop[k], solo)
         assert pop[k].update_metrics["td_loss"].shape == ((1500 - 300) // 10,)
 

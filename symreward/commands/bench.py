@@ -30,8 +30,13 @@ def _parse_agents(text: str) -> list[int]:
 @click.option("--algo", "algos", type=click.Choice(["ppo", "dqn"]), multiple=True,
               help="Algorithm(s) to measure (default: both).")
 @click.option("--device", default="cpu", show_default=True)
+@click.option("--precision", type=click.Choice(["auto", "bf16", "fp32"]), default="auto",
+              show_default=True, help="Hidden-matmul precision of the fused kernels.")
+@click.option("--implementation", type=click.Choice(["auto", "torch"]), default="auto",
+              show_default=True, help="auto: fused C kernels where they build; torch: the "
+              "reference torch implementation (to compare).")
 def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algos: tuple[str, ...],
-          device: str) -> None:
+          device: str, precision: str, implementation: str) -> None:
     """Measure PPO and DQN training throughput (env-steps/s summed over agents, updates included),
     the fp32 GEMM rate, FLOPs per env-step, and each rate as a fraction of the ceiling
     (GEMM rate / FLOPs per env-step)."""
@@ -54,7 +59,7 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
                        f"max {row['max']:,.0f}, {row['repeats']} runs)")
 
     result = run_bench(agents=agents, steps=steps, repeats=repeats, algos=algos, device=device,
-                       on_result=show)
+                       on_result=show, precision=precision, implementation=implementation)
     result["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
                          "torch": torch.__version__, "threads": torch.get_num_threads(),
                          "device": device}
@@ -62,6 +67,9 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
         click.echo(json.dumps(result))
         return
     c = result["ceiling"]
+    impl = result["implementation"]
+    click.echo(f"training: {impl['kernels']} kernels, {impl['precision']} hidden matmuls"
+               + (f" ({impl['why']})" if "why" in impl else ""))
     click.echo(f"fp32 GEMM: {c['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['gemm']})")
     for algo in algos:
         click.echo(f"{algo}: {c[algo]['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "

@@ -15,8 +15,11 @@ from symreward.rl.flops import dqn_flops_per_step, ppo_flops_per_step
 __all__ = ["gemm_rate", "training_rate", "default_steps", "bench_config"]
 
 
-def gemm_rate(*, n: int = 1024, repeats: int = 5, iters: int = 10, device: str = "cpu") -> float:
-    """Median fp32 GEMM rate (FLOP/s) of ``n x n @ n x n`` over ``repeats`` timings."""
+def gemm_rate(*, n: int = 1024, repeats: int = 7, iters: int = 10, device: str = "cpu") -> float:
+    """Peak fp32 GEMM rate (FLOP/s) of ``n x n @ n x n``: the best of ``repeats`` timings.
+
+    The best, not the median: on a shared machine other work only ever slows a timing down, so
+    the fastest one is the closest to what the hardware can do (and the ceiling stays high)."""
     a = torch.randn(n, n, device=device)
     b = torch.randn(n, n, device=device)
     out = torch.empty(n, n, device=device)
@@ -29,7 +32,7 @@ def gemm_rate(*, n: int = 1024, repeats: int = 5, iters: int = 10, device: str =
             torch.mm(a, b, out=out)
         _sync(device)
         rates.append(2.0 * n ** 3 * iters / (time.perf_counter() - t))
-    return statistics.median(rates)
+    return max(rates)
 
 
 def _sync(device: str) -> None:
@@ -37,12 +40,12 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def bench_config(algo: str, steps: int) -> PPOConfig | DQNConfig:
+def bench_config(algo: str, steps: int, precision: str = "auto") -> PPOConfig | DQNConfig:
     """Default hyperparameters with ``steps`` per agent; DQN learns from the first chunk on, so
     the whole measurement is in its steady state (rollout + a train every 10 steps)."""
     if algo == "ppo":
-        return PPOConfig(total_timesteps=steps)
-    return DQNConfig(total_timesteps=steps, learning_starts=0)
+        return PPOConfig(total_timesteps=steps, precision=precision)
+    return DQNConfig(total_timesteps=steps, learning_starts=0, precision=precision)
 
 
 def default_steps(algo: str, agents: int) -> int:
@@ -55,7 +58,8 @@ def default_steps(algo: str, agents: int) -> int:
 
 
 def training_rate(algo: str, agents: int, steps: int, *, device: str = "cpu",
-                  train: Callable[..., Any] | None = None) -> float:
+                  train: Callable[..., Any] | None = None, precision: str = "auto",
+                  implementation: str = "auto") -> float:
     """Env-steps per second summed over ``agents`` (updates included), measured between the
     first and the last progress report, so setup (env, init) is left out."""
     from symreward.rl.population import train_population
@@ -68,7 +72,9 @@ def training_rate(algo: str, agents: int, steps: int, *, device: str = "cpu",
         stamps.append((time.perf_counter(), done))
 
     specs = [AgentSpec(seed=s) for s in range(agents)]
-    train(algo, specs, config=bench_config(algo, steps), device=device, progress=progress)
+    kwargs = {} if implementation == "auto" else {"implementation": implementation}
+    train(algo, specs, config=bench_config(algo, steps, precision), device=device,
+          progress=progress, **kwargs)
     (t0, d0), (t1, d1) = stamps[0], stamps[-1]
     if t1 <= t0 or d1 <= d0:
         raise ValueError("measurement too short: raise --steps")
@@ -80,13 +86,24 @@ def flops_per_step(algo: str) -> dict[str, float]:
     return ppo_flops_per_step(PPOConfig()) if algo == "ppo" else dqn_flops_per_step(DQNConfig())
 
 
+def implementation_used(device: str, precision: str, implementation: str) -> dict[str, str]:
+    """What the trainers will run: fused C kernels (and their matmul precision) or torch."""
+    from symreward.rl.fused import resolve_precision
+    from symreward.rl.native import build_error, kernels
+
+    if implementation == "torch" or not str(device).startswith("cpu") or kernels() is None:
+        why = build_error() if implementation != "torch" and str(device).startswith("cpu") else None
+        return {"kernels": "torch", "precision": "fp32", **({"why": why} if why else {})}
+    return {"kernels": "fused C", "precision": resolve_precision(precision)}
+
+
 def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: Sequence[str],
-              device: str = "cpu", on_result: Callable[[str, dict[str, Any]], None] | None = None
-              ) -> dict[str, Any]:
+              device: str = "cpu", on_result: Callable[[str, dict[str, Any]], None] | None = None,
+              precision: str = "auto", implementation: str = "auto") -> dict[str, Any]:
     """Full benchmark: GEMM rate, then each (algo, K) ``repeats`` times; medians reported."""
     rate = gemm_rate(device=device)
     out: dict[str, Any] = {}
-    ceiling: dict[str, Any] = {"gemm_flops_per_s": rate, "gemm": "fp32 1024x1024 torch.mm, 1 thread"
+    ceiling: dict[str, Any] = {"gemm_flops_per_s": rate, "gemm": "fp32 1024x1024 torch.mm, 1 thread, best of 7"
                                if device == "cpu" else f"fp32 1024x1024 torch.mm on {device}"}
     for algo in algos:
         fl = flops_per_step(algo)
@@ -95,7 +112,8 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
         rows = []
         for k in agents:
             n = steps if steps is not None else default_steps(algo, k)
-            rates = [training_rate(algo, k, n, device=device) for _ in range(repeats)]
+            rates = [training_rate(algo, k, n, device=device, precision=precision,
+                                   implementation=implementation) for _ in range(repeats)]
             med = statistics.median(rates)
             row = {"agents": k, "env_steps_per_s": med, "fraction_of_ceiling": med / ceiling[algo]["env_steps_per_s"],
                    "min": min(rates), "max": max(rates), "repeats": repeats, "steps_per_agent": n}
@@ -104,4 +122,5 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
                 on_result(algo, row)
         out[algo] = rows
     out["ceiling"] = ceiling
+    out["implementation"] = implementation_used(device, precision, implementation)
     return out

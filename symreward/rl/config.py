@@ -26,6 +26,18 @@ def _check_unit(obj: Any, *names: str) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} must be in [0, 1], got {value!r}")
 
 
+PRECISIONS = ("auto", "bf16", "fp32")
+
+
+def _check_precision(obj: Any) -> None:
+    """``precision``: of the hidden-to-hidden matmuls in the fused CPU kernels (symreward.rl.fused):
+    "bf16" (about 4x faster where the CPU has AMX or AVX512-BF16), "fp32", or "auto" (bf16 where
+    the CPU has those instructions). The torch fallback path always computes in fp32."""
+    if obj.precision not in PRECISIONS:
+        raise ValueError(f"{type(obj).__name__}.precision must be one of {', '.join(PRECISIONS)}, "
+                         f"got {obj.precision!r}")
+
+
 def _check_hidden(obj: Any) -> None:
     hidden = tuple(obj.hidden)
     if not hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden):
@@ -55,8 +67,10 @@ class PPOConfig:
     clip_vloss: bool = True
     hidden: tuple[int, ...] = (64, 64)
     adam_eps: float = 1e-5
+    precision: str = "auto"
 
     def __post_init__(self) -> None:
+        _check_precision(self)
         _check_positive(self, "total_timesteps", "num_envs", "num_steps", "num_minibatches",
                         "update_epochs", "learning_rate", "max_grad_norm", "adam_eps")
         _check_unit(self, "gamma", "gae_lambda")
@@ -102,9 +116,11 @@ class DQNConfig:
     learning_starts: int = 10_000
     hidden: tuple[int, ...] = (64, 64)
     adam_eps: float = 1e-8
+    precision: str = "auto"
     max_grad_norm: float | None = None
 
     def __post_init__(self) -> None:
+        _check_precision(self)
         _check_positive(self, "total_timesteps", "num_envs", "buffer_size", "batch_size",
                         "learning_rate", "train_frequency", "target_network_frequency", "adam_eps")
         _check_unit(self, "gamma", "start_e", "end_e", "exploration_fraction")

@@ -21,6 +21,8 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, DQNConfig
+from symreward.rl.fused import check_implementation as _check_implementation
+from symreward.rl.fused import make_fused_trainer
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
@@ -77,17 +79,19 @@ def dqn_train_grads(qnet: StackedMLP, target: StackedMLP, batch: Tensor, gamma: 
 def train_dqn(agents: Sequence[AgentSpec], config: DQNConfig, *, device: str | torch.device = "cpu",
               progress: Callable[[int, int], None] | None = None,
               shaping: PopulationShaping | None = None, keep_params: bool = False,
-              num_threads: int | None = 1, agent_group: int | None = DEFAULT_AGENT_GROUP
-              ) -> list[TrainingResult]:
+              num_threads: int | None = 1, agent_group: int | None = DEFAULT_AGENT_GROUP,
+              implementation: str = "auto") -> list[TrainingResult]:
     """Train K DQN agents in lockstep; see module docstring. Returns one result per agent.
 
     ``agent_group``: agents per block in the train step (a speed knob only; None = all).
     ``num_threads``: torch threads while training (see ``train_population``).
     ``keep_params``: put each agent's final Q-network weights in ``TrainingResult.params``.
+    ``implementation``: "auto" (fused CPU kernels where they apply) or "torch" (reference code).
     """
     device = torch.device(device)
     with torch_threads(num_threads), torch.inference_mode():
-        return _train(agents, config, device, progress, shaping, keep_params, agent_group)
+        return _train(agents, config, device, progress, shaping, keep_params, agent_group,
+                      _check_implementation(implementation))
 
 
 def _epsilon(cfg: DQNConfig, step: int) -> float:
@@ -101,7 +105,7 @@ def _epsilon(cfg: DQNConfig, step: int) -> float:
 def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
            progress: Callable[[int, int], None] | None,
            shaping: PopulationShaping | None, keep_params: bool,
-           agent_group: int | None) -> list[TrainingResult]:
+           agent_group: int | None, use_fused: bool) -> list[TrainingResult]:
     K, E, F = len(agents), cfg.num_envs, cfg.train_frequency
     B = K * E
     seeds = [a.seed for a in agents]
@@ -112,7 +116,13 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     qnet = build_q_net(seeds, cfg, device=device)
     target = StackedMLP(K, qnet.sizes, activation="relu", device=device)
     target.flat.copy_(qnet.flat)
-    opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    fused = (make_fused_trainer(qnet, nets_per_agent=1, precision=cfg.precision, eps=cfg.adam_eps)
+             if use_fused else None)
+    # the target network only runs forward passes: its trainer's Adam state stays unused
+    fused_target = (make_fused_trainer(target, nets_per_agent=1, precision=cfg.precision,
+                                       eps=cfg.adam_eps) if fused is not None else None)
+    opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
+    q_out = torch.empty(K, E, 2, device=device)
     tracker = EpisodeTracker(K, E, device=device)
     cap = cfg.buffer_size
     replay = torch.zeros(K, cap, ROW, device=device)
@@ -152,7 +162,7 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
             j = it % RAND_BLOCK
             eps = _epsilon(cfg, it * E)
             x = obs.view(K, E, OBS_DIM)
-            q = qnet.forward(x)
+            q = fused.forward_small(x, q_out) if fused is not None else qnet.forward(x)
             greedy = q[..., 1] > q[..., 0]
             act = torch.where(u_eps[j] < eps, rand_a[j], greedy)
             res = env.step(act.view(B), reset_noise=noise[j])
@@ -203,15 +213,25 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
                 # row gather via index_select on the flattened buffer (~5x faster than gather)
                 batch = replay.view(K * cap, ROW).index_select(0, rows_idx[g0:g1].reshape(-1)).view(
                     g1 - g0, cfg.batch_size, ROW)
-                td, qm = dqn_train_grads(sub, sub_t, batch, cfg.gamma)
-                if cfg.max_grad_norm is not None:
-                    per_agent_clip_(sub, g1 - g0, cfg.max_grad_norm)
-                opt.step(sub, step=trains)
+                if fused is not None:
+                    t_out = fused_target.forward(batch[..., OBS_DIM:2 * OBS_DIM], net0=g0,
+                                                 nets=g1 - g0)
+                    stats = fused.dqn_step(batch, t_out, a0=g0, gamma=cfg.gamma,
+                                           lr=cfg.learning_rate, max_norm=cfg.max_grad_norm,
+                                           step=trains)
+                    td, qm = stats[:, 0], stats[:, 1]
+                else:
+                    td, qm = dqn_train_grads(sub, sub_t, batch, cfg.gamma)
+                    if cfg.max_grad_norm is not None:
+                        per_agent_clip_(sub, g1 - g0, cfg.max_grad_norm)
+                    opt.step(sub, step=trains)
                 td_all[g0:g1, trains - 1] = td
                 q_all[g0:g1, trains - 1] = qm
             train_steps.append(i * E)
             if trains % cfg.target_network_frequency == 0:
                 target.flat.copy_(qnet.flat)
+                if fused_target is not None:
+                    fused_target.refresh_shadows()
         if progress is not None and (i % report_every < F or i == n_iter):
             progress(i * E, total)
 

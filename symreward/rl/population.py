@@ -31,7 +31,8 @@ def torch_threads(n: int | None) -> Iterator[None]:
 def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *,
                      config: PPOConfig | DQNConfig | None = None, device: str = "cpu",
                      progress: Callable[[int, int], None] | None = None,
-                     num_threads: int | None = 1) -> list[TrainingResult]:
+                     num_threads: int | None = 1, implementation: str = "auto"
+                     ) -> list[TrainingResult]:
     """Train ``len(agents)`` independent agents at once; result k depends only on
     ``(config, agents[k])`` (up to float rounding, see tests/test_rl_equivalence.py).
 
@@ -44,6 +45,8 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
         num_threads: torch intra-op threads while training (restored afterwards). 1 by default:
             the small batched matmuls here run slower with more threads, and collapse when the
             cores are shared (measured on the 2-vCPU reference machine). None leaves it alone.
+        implementation: "auto" (fused C kernels on the CPU where they build, in the config's
+            ``precision``) or "torch" (the reference torch implementation, fp32).
 
     Returns:
         One :class:`TrainingResult` per agent, in order.
@@ -60,12 +63,14 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
         cfg = PPOConfig() if config is None else config
         if not isinstance(cfg, PPOConfig):
             raise TypeError("algo 'ppo' needs a PPOConfig")
-        return train_ppo(agents, cfg, device=device, progress=progress, num_threads=num_threads)
+        return train_ppo(agents, cfg, device=device, progress=progress, num_threads=num_threads,
+                         implementation=implementation)
     if algo == "dqn":
         from symreward.rl.dqn import train_dqn
 
         cfg = DQNConfig() if config is None else config
         if not isinstance(cfg, DQNConfig):
             raise TypeError("algo 'dqn' needs a DQNConfig")
-        return train_dqn(agents, cfg, device=device, progress=progress, num_threads=num_threads)
+        return train_dqn(agents, cfg, device=device, progress=progress, num_threads=num_threads,
+                         implementation=implementation)
     raise ValueError(f"algo must be 'ppo' or 'dqn', got {algo!r}")

@@ -24,6 +24,9 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, PPOConfig
+from symreward.rl.fused import check_implementation as _check_implementation
+from symreward.rl.fused import make_fused_trainer
+from symreward.rl.native import Kernels
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
@@ -117,26 +120,35 @@ def ppo_minibatch_grads(net: StackedMLP, mb: Tensor, config: PPOConfig) -> tuple
     return loss, v_loss, ent_mean
 
 
+def _kernel_coef(cfg: PPOConfig) -> Kernels.PPOCoef:
+    return Kernels.PPOCoef(clip_coef=cfg.clip_coef, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+                           norm_adv=int(cfg.norm_adv), clip_vloss=int(cfg.clip_vloss))
+
+
 def train_ppo(agents: Sequence[AgentSpec], config: PPOConfig, *, device: str | torch.device = "cpu",
               progress: Callable[[int, int], None] | None = None,
               shaping: PopulationShaping | None = None,
               agent_group: int | None = DEFAULT_AGENT_GROUP,
-              keep_params: bool = False, num_threads: int | None = 1) -> list[TrainingResult]:
+              keep_params: bool = False, num_threads: int | None = 1,
+              implementation: str = "auto") -> list[TrainingResult]:
     """Train K PPO agents in lockstep; see module docstring. Returns one result per agent.
 
     ``agent_group``: agents per block in the update phase (a speed knob only; None = all).
     ``num_threads``: torch threads while training (see ``train_population``).
     ``keep_params``: put each agent's final weights in ``TrainingResult.params``.
+    ``implementation``: "auto" (the fused CPU kernels where they apply, see
+    :func:`symreward.rl.fused.make_fused_trainer`) or "torch" (the reference torch code).
     """
     device = torch.device(device)
     with torch_threads(num_threads), torch.inference_mode():
-        return _train(agents, config, device, progress, shaping, agent_group, keep_params)
+        return _train(agents, config, device, progress, shaping, agent_group, keep_params,
+                      _check_implementation(implementation))
 
 
 def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
            progress: Callable[[int, int], None] | None,
            shaping: PopulationShaping | None, agent_group: int | None,
-           keep_params: bool) -> list[TrainingResult]:
+           keep_params: bool, use_fused: bool) -> list[TrainingResult]:
     K, E, T = len(agents), cfg.num_envs, cfg.num_steps
     B, N, M = K * E, cfg.batch_size, cfg.minibatch_size
     seeds = [a.seed for a in agents]
@@ -145,8 +157,27 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     env = BatchedCartPole([a.env for a in agents for _ in range(E)], device=device)
     streams = AgentStreams(seeds, device=device)
     net = build_ppo_net(seeds, cfg, device=device)
-    opt = StackedAdam(net, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    fused = (make_fused_trainer(net, nets_per_agent=2, precision=cfg.precision, eps=cfg.adam_eps)
+             if use_fused else None)
+    opt = StackedAdam(net, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
+    loss_coef = _kernel_coef(cfg) if fused is not None else None
     tracker = EpisodeTracker(K, E, device=device)
+    logits_all = torch.empty(T, K, E, 2, device=device)  # actor outputs of the rollout
+
+    def actor_forward(x: Tensor, out: Tensor) -> Tensor:
+        """Actor outputs (K, E, 2) of observations x (K, E, 4), written into out."""
+        if fused is not None:
+            return fused.forward_small(x, out, net0=0, net_step=2, nets_per_in=1)
+        full = net.forward(x.unsqueeze(1).expand(K, 2, E, OBS_DIM).reshape(2 * K, E, OBS_DIM))
+        return out.copy_(full.view(K, 2, E, 2)[:, 0])
+
+    def critic_values(x: Tensor) -> Tensor:
+        """Critic values (K, R) of observations x (K, R, 4): one batched pass per rollout."""
+        if fused is not None:
+            return fused.forward(x, net0=1, net_step=2, nets=K, nets_per_in=1)[..., 0]
+        R = x.shape[1]
+        full = net.forward(x.unsqueeze(1).expand(K, 2, R, OBS_DIM).reshape(2 * K, R, OBS_DIM))
+        return full.view(K, 2, R, 2)[:, 1, :, 0]
 
     noise0 = streams.uniform("init_reset", 0, (E, OBS_DIM), dtype=torch.float64)
     obs = env.reset_states(noise0.reshape(B, OBS_DIM))
@@ -160,22 +191,21 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     steps: list[int] = []
 
     for update in range(1, num_updates + 1):
+        lr = cfg.learning_rate
         if cfg.anneal_lr:
-            opt.lr = (1.0 - (update - 1.0) / num_updates) * cfg.learning_rate
+            lr = (1.0 - (update - 1.0) / num_updates) * cfg.learning_rate
         # All of this rollout's randomness at once: (T, K, E, 5) = action uniform + reset noise.
         bits = streams.bits("rollout", update, (T, E, 5)).permute(1, 0, 2, 3)
         u = (bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)
         logit_u = torch.log(u) - torch.log1p(-u)
         noise = (bits[..., 1:].to(torch.float64) * (1.0 / 4294967296.0)).reshape(T, B, OBS_DIM)
 
-        obs_l, out_l, act_l, rew_l, term_l, trunc_l, fin_l, len_l = ([] for _ in range(8))
+        obs_l, act_l, rew_l, term_l, trunc_l, fin_l, len_l = ([] for _ in range(7))
         for t in range(T):
             x = obs.view(K, E, OBS_DIM)
             obs_l.append(x)
-            out = net.forward(x.unsqueeze(1).expand(K, 2, E, OBS_DIM).reshape(2 * K, E, OBS_DIM))
-            out_l.append(out)
-            o = out.view(K, 2, E, 2)
-            act = logit_u[t] < (o[:, 0, :, 1] - o[:, 0, :, 0])
+            o = actor_forward(x, logits_all[t])
+            act = logit_u[t] < (o[..., 1] - o[..., 0])
             act_l.append(act)
             res = env.step(act.view(B), reset_noise=noise[t])
             obs = res.obs
@@ -184,12 +214,12 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
             trunc_l.append(res.truncated)
             fin_l.append(res.final_obs)
             len_l.append(res.episode_length)
-        x = obs.view(K, E, OBS_DIM)
-        next_value = net.forward(x.unsqueeze(1).expand(K, 2, E, OBS_DIM).reshape(2 * K, E, OBS_DIM)
-                                 ).view(K, 2, E, 2)[:, 1, :, 0]
-
-        obs_b = torch.stack(obs_l)                                  # (T, K, E, 4)
-        out_b = torch.stack(out_l).view(T, K, 2, E, 2)
+        obs_l.append(obs.view(K, E, OBS_DIM))                      # bootstrap observations
+        obs_all = torch.stack(obs_l)                                # (T + 1, K, E, 4)
+        v_all = critic_values(obs_all.permute(1, 0, 2, 3).reshape(K, (T + 1) * E, OBS_DIM))
+        v_all = v_all.view(K, T + 1, E).permute(1, 0, 2)            # (T + 1, K, E)
+        values, next_value = v_all[:T], v_all[T]
+        obs_b = obs_all[:T]                                         # (T, K, E, 4)
         act_b = torch.stack(act_l).to(torch.float32)                # (T, K, E)
         rew_b = torch.stack(rew_l).view(T, K, E)
         done_b = (torch.stack(term_l) | torch.stack(trunc_l)).view(T, K, E)
@@ -199,8 +229,7 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
             fin_b = torch.stack(fin_l).view(T, K, E, OBS_DIM)
             rew_b = rew_b + shaping(fin_b, agent_dim=1)
 
-        d = out_b[:, :, 0, :, 1] - out_b[:, :, 0, :, 0]
-        values = out_b[:, :, 1, :, 0]
+        d = logits_all[..., 1] - logits_all[..., 0]
         logp = -F.softplus(d) + act_b * d
         nonterminal = 1.0 - done_b.to(torch.float32)
         next_values = torch.cat((values[1:], next_value.unsqueeze(0)), 0)
@@ -215,8 +244,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         data = torch.cat((obs_b, act_b.unsqueeze(-1), logp.unsqueeze(-1), adv.unsqueeze(-1),
                           returns.unsqueeze(-1), values.unsqueeze(-1)), -1)   # (T, K, E, 9)
         data = data.permute(1, 0, 2, 3).reshape(K, N, 9)
-        perm_keys = streams.bits("minibatch", update, (cfg.update_epochs, N))
-        perm = torch.sort(perm_keys, dim=-1, stable=True).indices.view(K, cfg.update_epochs * N)
+        perm = streams.permutations("minibatch", update, (cfg.update_epochs, N)).view(
+            K, cfg.update_epochs * N)
         v_sum = torch.zeros(K, device=device)
         e_sum = torch.zeros(K, device=device)
         row_offset = (torch.arange(min(group, K), device=device) * N).unsqueeze(1)
@@ -224,14 +253,21 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         # activations stay in cache (same results, fewer cache misses at large K).
         for g0 in range(0, K, group):
             g1 = min(g0 + group, K)
-            sub = net.subset(2 * g0, 2 * g1)
+            sub = net.subset(2 * g0, 2 * g1) if fused is None else None
             rows = (perm[g0:g1] + row_offset[: g1 - g0]).view(-1)
             shuffled = data[g0:g1].reshape(-1, 9).index_select(0, rows).view(g1 - g0, -1, 9)
             for i in range(cfg.update_epochs * cfg.num_minibatches):
                 mb = shuffled[:, i * M:(i + 1) * M]
-                _, v_loss, ent = ppo_minibatch_grads(sub, mb, cfg)
-                per_agent_clip_(sub, g1 - g0, cfg.max_grad_norm)
-                opt.step(sub, step=(update - 1) * n_mb + i + 1)
+                step = (update - 1) * n_mb + i + 1
+                if fused is not None:
+                    stats = fused.ppo_step(mb, a0=g0, coef=loss_coef, lr=lr, max_norm=cfg.max_grad_norm,
+                                           step=step)
+                    v_loss, ent = stats[:, 1], stats[:, 2]
+                else:
+                    _, v_loss, ent = ppo_minibatch_grads(sub, mb, cfg)
+                    per_agent_clip_(sub, g1 - g0, cfg.max_grad_norm)
+                    opt.lr = lr
+                    opt.step(sub, step=step)
                 v_sum[g0:g1] += v_loss
                 e_sum[g0:g1] += ent
         vl_all[:, update - 1] = v_sum / n_mb

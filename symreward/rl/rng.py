@@ -18,7 +18,7 @@ from types import MappingProxyType
 import torch
 from torch import Tensor
 
-__all__ = ["AgentStreams", "hash32", "STREAMS"]
+__all__ = ["AgentStreams", "hash32", "fisher_yates", "STREAMS"]
 
 _M32 = 0xFFFFFFFF
 # Odd multipliers below 2**31 (so x * m < 2**63 for x < 2**32).
@@ -70,6 +70,20 @@ def hash32(key: Tensor, counter: int, lane: Tensor) -> Tensor:
     return _mix(base ^ lane_h)
 
 
+def fisher_yates(bits: Tensor) -> Tensor:
+    """Permutations (R, n) of ``range(n)`` from 32-bit numbers bits (R, n): for i = n-1 .. 1,
+    swap positions i and ``bits[:, i] % (i + 1)`` (vectorised over rows; the C kernel's twin)."""
+    rows, n = bits.shape
+    perm = torch.arange(n, dtype=torch.int64, device=bits.device).repeat(rows, 1)
+    r = torch.arange(rows, device=bits.device)
+    for i in range(n - 1, 0, -1):
+        j = bits[:, i] % (i + 1)
+        pi, pj = perm[:, i].clone(), perm[r, j]
+        perm[:, i] = pj
+        perm[r, j] = pi
+    return perm
+
+
 class AgentStreams:
     """Per-agent random streams for ``K`` agents.
 
@@ -101,12 +115,32 @@ class AgentStreams:
         Callers use a fresh counter per call (e.g. the update index) and a shape that does not
         depend on K.
         """
-        key = self._keys[STREAMS[stream]].view(-1, *([1] * len(shape)))
         n = 1
         for d in shape:
             n *= int(d)
+        if self.device.type == "cpu" and counter >= 0:
+            from symreward.rl.native import kernels
+
+            lib = kernels()
+            if lib is not None:  # the same numbers, ~10x faster
+                return lib.hash32_fill(self._keys[STREAMS[stream]], counter, n).view(-1, *shape)
+        key = self._keys[STREAMS[stream]].view(-1, *([1] * len(shape)))
         lane = torch.arange(n, dtype=torch.int64, device=self.device).view(1, *shape)
         return hash32(key, counter, lane)
+
+    def permutations(self, stream: str, counter: int, shape: Sequence[int]) -> Tensor:
+        """Random permutations of ``range(shape[-1])``: (K, *shape) int64, a Fisher-Yates shuffle
+        per row driven by :meth:`bits` (row ``[k, i...]`` depends only on agent k's stream)."""
+        bits = self.bits(stream, counter, shape)
+        n = int(shape[-1])
+        flat = bits.reshape(-1, n)
+        if self.device.type == "cpu":
+            from symreward.rl.native import kernels
+
+            lib = kernels()
+            if lib is not None:
+                return lib.permutations(flat.contiguous()).view(bits.shape)
+        return fisher_yates(flat).view(bits.shape)
 
     def uniform(self, stream: str, counter: int, shape: Sequence[int], *,
                 dtype: torch.dtype = torch.float32) -> Tensor:

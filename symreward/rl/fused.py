@@ -1,0 +1,229 @@
+"""Population training steps on the fused C kernels (:mod:`symreward.rl.native`).
+
+A :class:`FusedMLPTrainer` owns a two-hidden-layer :class:`StackedMLP`, its Adam moments and
+copies of the hidden-to-hidden weights W2 in the matmul precision. One training step of a group
+of agents is
+
+    hidden1_fwd (C) -> z2 = h1 @ W2 (torch bmm) -> head_fwd + loss + output-layer backward (C)
+    -> gW2 = h1^T dz2, dh1 = dz2 W2^T (torch bmm) -> hidden1_bwd (C) -> clip + Adam (C)
+
+so torch runs only the three big matmuls (bf16 on AMX/AVX512-BF16 hardware when
+``precision="bf16"``: about 4x the fp32 rate here) and everything elementwise happens in one pass
+per network. In bf16 the matmul operands and results are rounded to bf16 and accumulated in
+fp32; master weights, Adam state, activations and every other operation stay fp32.
+
+Agent k's step reads only agent k's rows and parameters, so results do not depend on which
+agents share a group (tests/test_rl_fused.py checks this and the agreement with the torch path).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+from symreward.provenance import cpu_has_bf16_matmul
+from symreward.rl.native import ACT, Kernels, MLPBuffers, kernels
+from symreward.rl.network import StackedMLP
+
+__all__ = ["FusedMLPTrainer", "make_fused_trainer", "resolve_precision", "bf16_fast",
+           "check_implementation", "IMPLEMENTATIONS"]
+
+IMPLEMENTATIONS = ("auto", "torch")
+
+
+def check_implementation(implementation: str) -> bool:
+    """Validate a trainer's ``implementation`` argument; True if the fused kernels may be used."""
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, "
+                         f"got {implementation!r}")
+    return implementation == "auto"
+
+Precision = Literal["bf16", "fp32"]
+
+
+def bf16_fast() -> bool:
+    """Whether this CPU has bf16 matrix instructions (AMX-BF16 or AVX512-BF16) for oneDNN."""
+    return cpu_has_bf16_matmul()
+
+
+def resolve_precision(precision: str) -> Precision:
+    """``"auto"`` -> ``"bf16"`` where the CPU has bf16 matrix instructions, else ``"fp32"``."""
+    if precision == "auto":
+        return "bf16" if bf16_fast() else "fp32"
+    if precision not in ("bf16", "fp32"):
+        raise ValueError(f"precision must be 'auto', 'bf16' or 'fp32', got {precision!r}")
+    return precision  # type: ignore[return-value]
+
+
+class _Workspace:
+    """Per-group scratch buffers, reused across steps: nets n, rows M."""
+
+    def __init__(self, n: int, m: int, sizes: tuple[int, ...], mm_dtype: torch.dtype) -> None:
+        _, h1, h2, o = sizes
+        self.h1 = torch.empty(n, m, h1)
+        self.h1b = torch.empty(n, m, h1, dtype=torch.bfloat16) if mm_dtype == torch.bfloat16 else None
+        self.z2 = torch.empty(n, m, h2, dtype=mm_dtype)
+        self.h2 = torch.empty(n, m, h2)
+        self.out = torch.empty(n, m, o)
+        self.dz2 = torch.empty(n, m, h2, dtype=mm_dtype)
+        self.gW2 = torch.empty(n, h1, h2, dtype=mm_dtype)
+        self.dh1 = torch.empty(n, m, h1, dtype=mm_dtype)
+        self.ppo_stats = torch.empty(n, 3)
+        self.dqn_stats = torch.empty(n, 2)
+        self.norms = torch.empty(n)
+
+
+class FusedMLPTrainer:
+    """Forward passes and Adam training steps of a population's StackedMLP on the C kernels.
+
+    Args:
+        net: the population's networks; agent k owns nets ``k * nets_per_agent ...``.
+        nets_per_agent: 2 for PPO (actor, critic), 1 for DQN.
+        kernels: from :func:`symreward.rl.native.kernels`.
+        precision: "bf16" or "fp32" for the hidden-to-hidden matmuls.
+        betas, eps: Adam's.
+    """
+
+    def __init__(self, net: StackedMLP, *, nets_per_agent: int, kernels: Kernels,
+                 precision: Precision, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        if len(net.sizes) != 4:
+            raise ValueError("FusedMLPTrainer needs exactly two hidden layers")
+        if net.flat.device.type != "cpu":
+            raise ValueError("the fused kernels run on the CPU only")
+        self.net, self.k, self.npa = net, kernels, nets_per_agent
+        self.act = ACT[net.activation]
+        self.precision = precision
+        self.mm_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        self.betas, self.eps = betas, eps
+        self.m_flat = torch.zeros_like(net.flat)
+        self.v_flat = torch.zeros_like(net.flat)
+        sizes = net.sizes
+        self.P = MLPBuffers(sizes, net.params)
+        self.G = MLPBuffers(sizes, net.grads)
+        self.M1 = MLPBuffers(sizes, net._views(self.m_flat))
+        self.M2 = MLPBuffers(sizes, net._views(self.v_flat))
+        n, h1, h2 = net.n, sizes[1], sizes[2]
+        if self.mm_dtype == torch.bfloat16:
+            self.W2 = torch.empty(n, h1, h2, dtype=torch.bfloat16)     # W2 in bf16
+            self.W2t = torch.empty(n, h2, h1, dtype=torch.bfloat16)    # W2^T in bf16
+        else:
+            self.W2 = net.params[2]                                      # the fp32 weights
+            self.W2t = torch.empty(n, h2, h1)                            # W2^T in fp32
+        self.refresh_shadows()
+        self._ws: dict[tuple[int, int], _Workspace] = {}
+
+    def refresh_shadows(self) -> None:
+        """Recompute the W2 copies from the fp32 weights (after writing ``net.flat`` directly)."""
+        bf = self.mm_dtype == torch.bfloat16
+        self.k.refresh_shadows(self.P, net0=0, nets=self.net.n, W2b=self.W2 if bf else None,
+                               W2tb=self.W2t if bf else None, W2t=None if bf else self.W2t)
+
+    def workspace(self, nets: int, rows: int) -> _Workspace:
+        """Scratch buffers for ``nets`` networks x ``rows`` rows (allocated once per shape)."""
+        key = (nets, rows)
+        if key not in self._ws:
+            self._ws[key] = _Workspace(nets, rows, self.net.sizes, self.mm_dtype)
+        return self._ws[key]
+
+    # ------------------------------------------------------------------------------------------
+    def forward_small(self, x: Tensor, out: Tensor, *, net0: int = 0, net_step: int = 1,
+                      nets_per_in: int | None = None) -> Tensor:
+        """Rollout forward of every net: x (K, E, I) view -> out (n, E, O) (fp32 in C, the hidden
+        matmul rounded as the training path rounds it)."""
+        npi = self.npa if nets_per_in is None else nets_per_in
+        nets = out.shape[0]
+        self.k.mlp_fwd(self.P, nets=nets, net0=net0, net_step=net_step, nets_per_in=npi, x=x,
+                       act=self.act, W2b=self.W2 if self.mm_dtype == torch.bfloat16 else None,
+                       out=out)
+        return out
+
+    def forward(self, x: Tensor, *, net0: int, nets: int, net_step: int = 1,
+                nets_per_in: int | None = None) -> Tensor:
+        """Training-path forward of nets ``net0 + j * net_step`` (j < nets) on x
+        (nets / nets_per_in, M, I): returns out (nets, M, O), a workspace buffer that the next
+        call with the same shape overwrites."""
+        npi = self.npa if nets_per_in is None else nets_per_in
+        ws = self.workspace(nets, x.shape[1])
+        self.k.hidden1_fwd(self.P, nets=nets, net0=net0, net_step=net_step, nets_per_in=npi, x=x,
+                           act=self.act, h1=ws.h1, h1b=ws.h1b)
+        lhs = ws.h1b if ws.h1b is not None else ws.h1
+        torch.bmm(lhs, self.W2[net0::net_step][:nets], out=ws.z2)
+        self.k.head_fwd(self.P, nets=nets, net0=net0, net_step=net_step, z2=ws.z2, act=self.act,
+                        h2=None, out=ws.out)
+        return ws.out
+
+    def _backward_and_step(self, ws: _Workspace, x: Tensor, *, a0: int, agents: int, lr: float,
+                           max_norm: float | None, step: int) -> None:
+        nets, net0 = agents * self.npa, a0 * self.npa
+        lhs = ws.h1b if ws.h1b is not None else ws.h1
+        torch.bmm(lhs.transpose(1, 2), ws.dz2, out=ws.gW2)
+        torch.bmm(ws.dz2, self.W2t[net0:net0 + nets], out=ws.dh1)
+        self.k.hidden1_bwd(self.P, self.G, nets=nets, net0=net0, nets_per_in=self.npa, x=x,
+                           h1=ws.h1, dh1=ws.dh1, act=self.act)
+        hyper = Kernels.Adam(max_norm=-1.0 if max_norm is None else float(max_norm), lr=float(lr),
+                             beta1=self.betas[0], beta2=self.betas[1], eps=self.eps, step=int(step))
+        bf = self.mm_dtype == torch.bfloat16
+        self.k.clip_adam(self.P, self.G, self.M1, self.M2, a0=a0, agents=agents,
+                         nets_per_agent=self.npa, gW2=ws.gW2, hyper=hyper,
+                         W2b=self.W2 if bf else None, W2tb=self.W2t if bf else None,
+                         W2t=None if bf else self.W2t, norms=ws.norms[:agents])
+
+    # ------------------------------------------------------------------------------------------
+    def ppo_step(self, mb: Tensor, *, a0: int, coef: object, lr: float, max_norm: float,
+                 step: int) -> Tensor:
+        """One PPO minibatch step of agents ``a0..a0+G-1``; mb (G, M, 9) view (see
+        :func:`symreward.rl.ppo.ppo_minibatch_grads`). Returns stats (G, 3): loss, value loss,
+        entropy (a workspace view: copy before the next call)."""
+        agents, rows = mb.shape[0], mb.shape[1]
+        x = mb[..., :4]
+        nets, net0 = agents * 2, a0 * 2
+        ws = self.workspace(nets, rows)
+        self.k.hidden1_fwd(self.P, nets=nets, net0=net0, net_step=1, nets_per_in=2, x=x,
+                           act=self.act, h1=ws.h1, h1b=ws.h1b)
+        lhs = ws.h1b if ws.h1b is not None else ws.h1
+        torch.bmm(lhs, self.W2[net0:net0 + nets], out=ws.z2)
+        self.k.head_fwd(self.P, nets=nets, net0=net0, net_step=1, z2=ws.z2, act=self.act,
+                        h2=ws.h2, out=ws.out)
+        stats = ws.ppo_stats[:agents]
+        self.k.ppo_loss_bwd(self.P, self.G, a0=a0, mb=mb, h2=ws.h2, out=ws.out, coef=coef,
+                            act=self.act, dz2=ws.dz2, stats=stats)
+        self._backward_and_step(ws, x, a0=a0, agents=agents, lr=lr, max_norm=max_norm, step=step)
+        return stats
+
+    def dqn_step(self, batch: Tensor, target_out: Tensor, *, a0: int, gamma: float, lr: float,
+                 max_norm: float | None, step: int) -> Tensor:
+        """One DQN step of agents ``a0..a0+G-1``; batch (G, M, 11) replay rows, target_out
+        (G, M, O) the target network's Q-values of the next observations. Returns stats (G, 2):
+        TD loss, mean Q of the taken actions (a workspace view)."""
+        agents, rows = batch.shape[0], batch.shape[1]
+        x = batch[..., :4]
+        ws = self.workspace(agents, rows)
+        self.k.hidden1_fwd(self.P, nets=agents, net0=a0, net_step=1, nets_per_in=1, x=x,
+                           act=self.act, h1=ws.h1, h1b=ws.h1b)
+        lhs = ws.h1b if ws.h1b is not None else ws.h1
+        torch.bmm(lhs, self.W2[a0:a0 + agents], out=ws.z2)
+        self.k.head_fwd(self.P, nets=agents, net0=a0, net_step=1, z2=ws.z2, act=self.act,
+                        h2=ws.h2, out=ws.out)
+        stats = ws.dqn_stats[:agents]
+        self.k.dqn_loss_bwd(self.P, self.G, a0=a0, batch=batch, gamma=gamma, h2=ws.h2,
+                            out=ws.out, target_out=target_out, act=self.act, dz2=ws.dz2,
+                            stats=stats)
+        self._backward_and_step(ws, x, a0=a0, agents=agents, lr=lr, max_norm=max_norm, step=step)
+        return stats
+
+
+def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, eps: float,
+                       betas: tuple[float, float] = (0.9, 0.999)) -> FusedMLPTrainer | None:
+    """A :class:`FusedMLPTrainer` for ``net``, or None where the trainers must use their torch
+    implementation: a device other than the CPU, a network without exactly two hidden layers, or
+    no kernel library (``SYMREWARD_NATIVE=0``, no C compiler). ``precision`` may be "auto"."""
+    if net.flat.device.type != "cpu" or len(net.sizes) != 4:
+        return None
+    lib = kernels()
+    if lib is None:
+        return None
+    return FusedMLPTrainer(net, nets_per_agent=nets_per_agent, kernels=lib,
+                           precision=resolve_precision(precision), betas=betas, eps=eps)

@@ -1,0 +1,215 @@
+"""Fused CPU kernels for population training (see ``kernels.c`` for what each one computes).
+
+:func:`kernels` returns a :class:`Kernels` object whose methods take torch tensors and call the
+compiled C functions on their memory (no copies), or None where the library cannot be built.
+The methods check the dtype, device and contiguity of what they are given; shapes follow the
+docstrings in ``kernels.c``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from symreward.rl.native.build import build_error, load
+
+__all__ = ["kernels", "Kernels", "MLPBuffers", "build_error", "ACT"]
+
+ACT = {"tanh": 0, "relu": 1}
+_i64, _f32, _int, _ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_int, ctypes.c_void_p
+
+
+class _MLP(ctypes.Structure):
+    _fields_ = [("I", _i64), ("H1", _i64), ("H2", _i64), ("O", _i64),
+                ("W1", _ptr), ("b1", _ptr), ("W2", _ptr), ("b2", _ptr), ("W3", _ptr), ("b3", _ptr)]
+
+
+class _PPOCoef(ctypes.Structure):
+    _fields_ = [("clip_coef", _f32), ("ent_coef", _f32), ("vf_coef", _f32),
+                ("norm_adv", ctypes.c_int32), ("clip_vloss", ctypes.c_int32)]
+
+
+class _Adam(ctypes.Structure):
+    _fields_ = [("max_norm", _f32), ("lr", _f32), ("beta1", _f32), ("beta2", _f32), ("eps", _f32),
+                ("step", _i64)]
+
+
+class MLPBuffers:
+    """The six segments (W1, b1, W2, b2, W3, b3) of one flat buffer of a two-hidden-layer
+    StackedMLP, as the C struct the kernels take. ``buf`` must outlive this object."""
+
+    def __init__(self, sizes: Sequence[int], segments: Sequence[Tensor]) -> None:
+        if len(sizes) != 4 or len(segments) != 6:
+            raise ValueError("the fused kernels need exactly two hidden layers")
+        for s in segments:
+            _check(s, torch.float32)
+        self.struct = _MLP(*[int(v) for v in sizes], *[s.data_ptr() for s in segments])
+        self.ref = ctypes.byref(self.struct)
+
+
+def _check(t: Tensor, dtype: torch.dtype) -> None:
+    if t.device.type != "cpu" or t.dtype != dtype or not t.is_contiguous():
+        raise ValueError(f"kernel argument must be a contiguous CPU {dtype} tensor, got "
+                         f"{t.dtype} on {t.device} (contiguous={t.is_contiguous()})")
+
+
+def _p(t: Tensor | None) -> int | None:
+    return None if t is None else t.data_ptr()
+
+
+def _bf(t: Tensor) -> int:
+    if t.dtype == torch.bfloat16:
+        return 1
+    if t.dtype == torch.float32:
+        return 0
+    raise ValueError(f"expected float32 or bfloat16, got {t.dtype}")
+
+
+class Kernels:
+    """Typed wrappers around the C functions. Row-strided inputs (``x``, minibatches) are given
+    as a tensor plus its block and row strides in elements, so views into a larger buffer work."""
+
+    def __init__(self, lib: ctypes.CDLL) -> None:
+        self.lib = lib
+        sigs = {
+            "hidden1_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _ptr],
+            "head_fwd": [_ptr, _i64, _i64, _i64, _i64, _ptr, _int, _int, _ptr, _ptr],
+            "mlp_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _ptr],
+            "ppo_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _ptr, _ptr, _ptr, _int,
+                             _ptr, _int, _ptr],
+            "dqn_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _f32, _ptr, _ptr, _ptr,
+                             _int, _ptr, _int, _ptr],
+            "hidden1_bwd": [_ptr, _ptr, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _ptr, _ptr,
+                            _int, _int],
+            "clip_adam": [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _ptr, _int, _ptr, _ptr, _ptr,
+                          _ptr, _ptr],
+            "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr],
+            "hash32_fill": [_ptr, _i64, _i64, _i64, _ptr],
+            "permutations": [_ptr, _i64, _i64, _ptr],
+        }
+        for name, args in sigs.items():
+            fn = getattr(lib, name)
+            fn.argtypes = args
+            fn.restype = None
+
+    @staticmethod
+    def _strided(x: Tensor) -> tuple[int, int, int]:
+        """(pointer, block stride, row stride) of a (blocks, M, features) float32 view whose
+        feature axis is contiguous."""
+        if x.device.type != "cpu" or x.dtype != torch.float32 or x.dim() != 3 or x.stride(2) != 1:
+            raise ValueError("x must be a (blocks, M, features) CPU float32 view with "
+                             "contiguous features")
+        return x.data_ptr(), x.stride(0), x.stride(1)
+
+    def hidden1_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int,
+                    nets_per_in: int, x: Tensor, act: int, h1: Tensor, h1b: Tensor | None) -> None:
+        """h1 (nets, M, H1) = act(x @ W1 + b1); x (nets / nets_per_in, M, I) view."""
+        ptr, bs, rs = self._strided(x)
+        _check(h1, torch.float32)
+        if h1b is not None:
+            _check(h1b, torch.bfloat16)
+        self.lib.hidden1_fwd(net.ref, nets, net0, net_step, nets_per_in, x.shape[1], ptr, bs, rs,
+                             act, h1.data_ptr(), _p(h1b))
+
+    def head_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, z2: Tensor,
+                 act: int, h2: Tensor | None, out: Tensor) -> None:
+        """h2 = act(z2 + b2), out (nets, M, O) = h2 @ W3 + b3; z2 (nets, M, H2)."""
+        _check(z2, z2.dtype)
+        _check(out, torch.float32)
+        if h2 is not None:
+            _check(h2, torch.float32)
+        self.lib.head_fwd(net.ref, nets, net0, net_step, z2.shape[1], z2.data_ptr(), _bf(z2), act,
+                          _p(h2), out.data_ptr())
+
+    def mlp_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, nets_per_in: int,
+                x: Tensor, act: int, W2b: Tensor | None, out: Tensor) -> None:
+        """Whole forward pass, out (nets, M, O); with ``W2b`` the hidden matmul is done as the
+        bf16 training path does it."""
+        ptr, bs, rs = self._strided(x)
+        _check(out, torch.float32)
+        if W2b is not None:
+            _check(W2b, torch.bfloat16)
+        self.lib.mlp_fwd(net.ref, nets, net0, net_step, nets_per_in, x.shape[1], ptr, bs, rs, act,
+                         _p(W2b), out.data_ptr())
+
+    def ppo_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, mb: Tensor, h2: Tensor,
+                     out: Tensor, coef: _PPOCoef, act: int, dz2: Tensor, stats: Tensor) -> None:
+        """PPO loss of agents a0.. (mb (K, M, 9) view), gradients of the output layer, dz2."""
+        if mb.dtype != torch.float32 or mb.stride(2) != 1 or mb.stride(1) != 9:
+            raise ValueError("mb must be a (K, M, 9) float32 view with contiguous rows")
+        for t in (h2, out, stats):
+            _check(t, torch.float32)
+        _check(dz2, dz2.dtype)
+        self.lib.ppo_loss_bwd(net.ref, grad.ref, a0, mb.shape[0], mb.shape[1], mb.data_ptr(),
+                              mb.stride(0), h2.data_ptr(), out.data_ptr(), ctypes.byref(coef), act,
+                              dz2.data_ptr(), _bf(dz2), stats.data_ptr())
+
+    def dqn_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, batch: Tensor,
+                     gamma: float, h2: Tensor, out: Tensor, target_out: Tensor, act: int,
+                     dz2: Tensor, stats: Tensor) -> None:
+        """TD loss of agents a0.. (batch (K, M, 11)), gradients of the output layer, dz2."""
+        _check(batch, torch.float32)
+        for t in (h2, out, target_out, stats):
+            _check(t, torch.float32)
+        _check(dz2, dz2.dtype)
+        self.lib.dqn_loss_bwd(net.ref, grad.ref, a0, batch.shape[0], batch.shape[1],
+                              batch.data_ptr(), batch.stride(0), gamma, h2.data_ptr(),
+                              out.data_ptr(), target_out.data_ptr(), act, dz2.data_ptr(),
+                              _bf(dz2), stats.data_ptr())
+
+    def hidden1_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, nets: int, net0: int,
+                    nets_per_in: int, x: Tensor, h1: Tensor, dh1: Tensor, act: int) -> None:
+        """Gradients of the input layer of nets net0.. from dh1 (nets, M, H1)."""
+        ptr, bs, rs = self._strided(x)
+        _check(h1, torch.float32)
+        _check(dh1, dh1.dtype)
+        self.lib.hidden1_bwd(net.ref, grad.ref, nets, net0, nets_per_in, x.shape[1], ptr, bs, rs,
+                             h1.data_ptr(), dh1.data_ptr(), _bf(dh1), act)
+
+    def clip_adam(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers, *,
+                  a0: int, agents: int, nets_per_agent: int, gW2: Tensor, hyper: _Adam,
+                  W2b: Tensor | None, W2tb: Tensor | None, W2t: Tensor | None,
+                  norms: Tensor) -> None:
+        """Per-agent clipping + Adam for agents a0..a0+agents-1; refreshes the W2 shadows."""
+        _check(gW2, gW2.dtype)
+        _check(norms, torch.float32)
+        self.lib.clip_adam(params.ref, grad.ref, m.ref, v.ref, a0, agents, nets_per_agent,
+                           gW2.data_ptr(), _bf(gW2), ctypes.byref(hyper), _p(W2b), _p(W2tb),
+                           _p(W2t), norms.data_ptr())
+
+    def refresh_shadows(self, params: MLPBuffers, *, net0: int, nets: int, W2b: Tensor | None,
+                        W2tb: Tensor | None, W2t: Tensor | None) -> None:
+        self.lib.refresh_shadows(params.ref, net0, nets, _p(W2b), _p(W2tb), _p(W2t))
+
+    def hash32_fill(self, keys: Tensor, counter: int, n: int) -> Tensor:
+        """(K, n) int64: :func:`symreward.rl.rng.hash32` of (keys[k], counter, lane i)."""
+        _check(keys, torch.int64)
+        out = torch.empty(keys.shape[0], n, dtype=torch.int64)
+        self.lib.hash32_fill(keys.data_ptr(), keys.shape[0], int(counter), n, out.data_ptr())
+        return out
+
+    def permutations(self, bits: Tensor) -> Tensor:
+        """Fisher-Yates permutations (R, n) int64 from 32-bit numbers bits (R, n)."""
+        _check(bits, torch.int64)
+        out = torch.empty_like(bits)
+        self.lib.permutations(bits.data_ptr(), bits.shape[0], bits.shape[1], out.data_ptr())
+        return out
+
+    PPOCoef = _PPOCoef
+    Adam = _Adam
+
+
+_kernels: Kernels | None = None
+
+
+def kernels() -> Kernels | None:
+    """The kernel wrappers, or None where the C library cannot be built (see build.py)."""
+    global _kernels
+    if _kernels is None:
+        lib = load()
+        if lib is not None:
+            _kernels = Kernels(lib)
+    return _kernels

@@ -1,0 +1,185 @@
+"""The fused C kernels (symreward.rl.native) against the torch implementation they replace.
+
+Tolerances: in fp32 the fused step computes the same sums in another order (and tanh by a
+rational approximation), so gradients agree to 1e-5 relative and parameters after five Adam
+steps to 1e-6 absolute. In bf16 the hidden matmuls round their operands to 8 mantissa bits, so
+gradients agree with fp32 to about 1 % (measured 0.3 %).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from symreward.rl import AgentSpec, DQNConfig, PPOConfig
+from symreward.rl.dqn import build_q_net, dqn_train_grads, train_dqn
+from symreward.rl.fused import FusedMLPTrainer, resolve_precision
+from symreward.rl.native import Kernels, kernels
+from symreward.rl.native.build import _compiler
+from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
+from symreward.rl.ppo import _kernel_coef, build_ppo_net, ppo_minibatch_grads, train_ppo
+from symreward.rl.rng import AgentStreams, fisher_yates, hash32
+
+pytestmark = pytest.mark.skipif(_compiler() is None, reason="no C compiler: kernels cannot build")
+CPU = torch.device("cpu")
+
+
+@pytest.fixture(scope="module")
+def lib() -> Kernels:
+    k = kernels()
+    assert k is not None, "the kernel library did not build although a compiler is present"
+    return k
+
+
+def _minibatch(K: int, M: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    mb = torch.randn(K, M, 9, generator=g)
+    mb[..., 4] = (mb[..., 4] > 0).float()
+    mb[..., 5] = -0.69 + 0.05 * torch.randn(K, M, generator=g)  # old logprobs near log(0.5)
+    return mb
+
+
+def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a - b).norm() / b.norm())
+
+
+@pytest.mark.parametrize("hidden", [(64, 64), (32, 48)])
+def test_ppo_fp32_step_matches_torch_reference(lib: Kernels, hidden: tuple[int, int]) -> None:
+    cfg = PPOConfig(hidden=hidden)
+    K, M = 3, 128
+    with torch.inference_mode():
+        ref = build_ppo_net(range(K), cfg, device=CPU)
+        fused_net = build_ppo_net(range(K), cfg, device=CPU)
+        opt = StackedAdam(ref, lr=2.5e-4, eps=cfg.adam_eps)
+        fused = FusedMLPTrainer(fused_net, nets_per_agent=2, kernels=lib, precision="fp32",
+                                eps=cfg.adam_eps)
+        for step in range(1, 6):
+            mb = _minibatch(K, M, seed=step)
+            loss, v_loss, ent = ppo_minibatch_grads(ref, mb, cfg)
+            per_agent_clip_(ref, K, cfg.max_grad_norm)
+            opt.step(step=step)
+            stats = fused.ppo_step(mb, a0=0, coef=_kernel_coef(cfg), lr=2.5e-4,
+                                   max_norm=cfg.max_grad_norm, step=step).clone()
+            np.testing.assert_allclose(stats.numpy(), torch.stack((loss, v_loss, ent), 1).numpy(),
+                                       rtol=1e-5, atol=1e-6)
+            assert _rel(fused_net.grad_flat, ref.grad_flat) < 1e-5
+        moved = (ref.flat - build_ppo_net(range(K), cfg, device=CPU).flat).abs().max()
+        assert moved > 1e-4  # the steps did change the weights
+        torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)
+
+
+def test_ppo_bf16_step_is_close_to_fp32(lib: Kernels) -> None:
+    cfg = PPOConfig()
+    K, M = 4, 128
+    mb = _minibatch(K, M)
+    grads = {}
+    with torch.inference_mode():
+        for precision in ("fp32", "bf16"):
+            net = build_ppo_net(range(K), cfg, device=CPU)
+            fused = FusedMLPTrainer(net, nets_per_agent=2, kernels=lib, precision=precision,
+                                    eps=cfg.adam_eps)
+            fused.ppo_step(mb, a0=0, coef=_kernel_coef(cfg), lr=2.5e-4, max_norm=1e9, step=1)
+            grads[precision] = net.grad_flat.clone()
+    err = _rel(grads["bf16"], grads["fp32"])
+    assert 1e-5 < err < 1e-2  # rounded (not secretly fp32), and close
+
+
+@pytest.mark.parametrize("max_norm", [None, 0.5])
+def test_dqn_fp32_step_matches_torch_reference(lib: Kernels, max_norm: float | None) -> None:
+    cfg = DQNConfig()
+    K, M = 3, 128
+    g = torch.Generator().manual_seed(1)
+    with torch.inference_mode():
+        ref = build_q_net(range(K), cfg, device=CPU)
+        fused_net = build_q_net(range(K), cfg, device=CPU)
+        target = StackedMLP(K, ref.sizes, activation="relu")
+        target.flat.copy_(ref.flat + 0.01 * torch.randn(ref.flat.shape, generator=g))
+        opt = StackedAdam(ref, lr=1e-3, eps=cfg.adam_eps)
+        fused = FusedMLPTrainer(fused_net, nets_per_agent=1, kernels=lib, precision="fp32",
+                                eps=cfg.adam_eps)
+        fused_target = FusedMLPTrainer(target, nets_per_agent=1, kernels=lib, precision="fp32")
+        for step in range(1, 4):
+            batch = torch.randn(K, M, 11, generator=g)
+            batch[..., 8] = (batch[..., 8] > 0).float()
+            batch[..., 10] = (batch[..., 10] > 1).float()
+            td, qm = dqn_train_grads(ref, target, batch, cfg.gamma)
+            if max_norm is not None:
+                per_agent_clip_(ref, K, max_norm)
+            opt.step(step=step)
+            t_out = fused_target.forward(batch[..., 4:8], net0=0, nets=K)
+            stats = fused.dqn_step(batch, t_out, a0=0, gamma=cfg.gamma, lr=1e-3,
+                                   max_norm=max_norm, step=step).clone()
+            np.testing.assert_allclose(stats.numpy(), torch.stack((td, qm), 1).numpy(),
+                                       rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_rollout_forward_agrees_with_training_forward(lib: Kernels, precision: str) -> None:
+    cfg = PPOConfig()
+    K, E = 5, 4
+    x = torch.randn(K, E, 4, generator=torch.Generator().manual_seed(2))
+    with torch.inference_mode():
+        net = build_ppo_net(range(K), cfg, device=CPU)
+        fused = FusedMLPTrainer(net, nets_per_agent=2, kernels=lib, precision=precision)
+        small = fused.forward_small(x, torch.empty(2 * K, E, 2)).clone()
+        train = fused.forward(x, net0=0, nets=2 * K).clone()
+        reference = net.forward(x.unsqueeze(1).expand(K, 2, E, 4).reshape(2 * K, E, 4))
+    # same rounding in both fused paths; bf16 vs the fp32 torch forward: bf16-sized differences
+    torch.testing.assert_close(small, train, rtol=0, atol=1e-5 if precision == "fp32" else 3e-3)
+    torch.testing.assert_close(small, reference, rtol=0, atol=1e-5 if precision == "fp32" else 2e-2)
+
+
+def test_native_random_numbers_are_bit_identical_to_torch(lib: Kernels) -> None:
+    streams = AgentStreams([0, 5, 2**40 + 3])
+    for counter in (0, 7, 2**33 + 5):
+        bits = streams.bits("rollout", counter, (3, 5))
+        key = streams._keys[2].view(-1, 1, 1)
+        assert torch.equal(bits, hash32(key, counter, torch.arange(15).view(1, 3, 5)))
+    perms = streams.permutations("minibatch", 3, (4, 512))
+    twin = fisher_yates(streams.bits("minibatch", 3, (4, 512)).reshape(-1, 512)).view(3, 4, 512)
+    assert torch.equal(perms, twin)
+    assert torch.equal(perms.sort(-1).values, torch.arange(512).expand(3, 4, 512))
+    assert not torch.equal(perms[0, 0], perms[0, 1]) and not torch.equal(perms[0, 0], perms[1, 0])
+
+
+def test_loading_the_library_keeps_denormals() -> None:
+    # a fast-math build linked with crtfastmath.o would switch on flush-to-zero process-wide
+    code = ("import torch; from symreward.rl.native import kernels; assert kernels() is not None;"
+            "print((torch.tensor([1e-39]) / 10).item())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert float(out.stdout) > 0.0
+
+
+def test_auto_precision_follows_the_cpu() -> None:
+    flags = open("/proc/cpuinfo").read()
+    expect = "bf16" if ("amx_bf16" in flags or "avx512_bf16" in flags) else "fp32"
+    assert resolve_precision("auto") == expect
+    assert resolve_precision("fp32") == "fp32"
+    with pytest.raises(ValueError):
+        resolve_precision("fp16")
+    with pytest.raises(ValueError, match="precision"):
+        PPOConfig(precision="half")
+    with pytest.raises(ValueError, match="implementation"):
+        train_ppo([AgentSpec(seed=0)], PPOConfig(total_timesteps=512), implementation="cuda")
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_fp32_fused_training_tracks_the_torch_implementation(algo: str) -> None:
+    agents = [AgentSpec(seed=1), AgentSpec(seed=2)]
+    if algo == "ppo":
+        cfg = PPOConfig(total_timesteps=512 * 2, precision="fp32")
+        fused = train_ppo(agents, cfg, keep_params=True)
+        ref = train_ppo(agents, cfg, keep_params=True, implementation="torch")
+    else:
+        cfg = DQNConfig(total_timesteps=800, learning_starts=200, precision="fp32")
+        fused = train_dqn(agents, cfg, keep_params=True)
+        ref = train_dqn(agents, cfg, keep_params=True, implementation="torch")
+    for a, b in zip(fused, ref):
+        np.testing.assert_array_equal(a.episode_lengths, b.episode_lengths)
+        for name in a.params:
+            np.testing.assert_allclose(a.params[name], b.params[name], rtol=0, atol=1e-5)
