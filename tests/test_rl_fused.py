@@ -183,3 +183,27 @@ def test_fp32_fused_training_tracks_the_torch_implementation(algo: str) -> None:
         np.testing.assert_array_equal(a.episode_lengths, b.episode_lengths)
         for name in a.params:
             np.testing.assert_allclose(a.params[name], b.params[name], rtol=0, atol=1e-5)
+
+
+def test_native_cartpole_step_matches_the_torch_step(lib: Kernels) -> None:
+    from symreward.envs import VARIANTS
+    from symreward.envs.cartpole import BatchedCartPole
+
+    params = [VARIANTS[name] for name in sorted(VARIANTS)] * 8
+    envs = [BatchedCartPole(params, max_episode_steps=60) for _ in range(2)]
+    envs[1]._native = False  # the torch implementation
+    g = torch.Generator().manual_seed(3)
+    noise = torch.rand(len(params), 4, generator=g, dtype=torch.float64)
+    for env in envs:
+        env.reset_states(noise)
+    resets = 0
+    for _ in range(400):
+        actions = torch.randint(0, 2, (len(params),), generator=g)
+        noise = torch.rand(len(params), 4, generator=g, dtype=torch.float64)
+        a, b = (env.step(actions, reset_noise=noise) for env in envs)
+        for field in ("terminated", "truncated", "episode_length", "reward"):
+            assert torch.equal(getattr(a, field), getattr(b, field)), field
+        torch.testing.assert_close(a.final_obs, b.final_obs, rtol=0, atol=1e-6)
+        torch.testing.assert_close(envs[0].state, envs[1].state, rtol=0, atol=1e-12)
+        resets += int((a.episode_length > 0).sum())
+    assert resets > 100  # both terminations and truncations (60 steps) happened

@@ -124,6 +124,11 @@ class BatchedCartPole:
 
         self._state: Tensor | None = None
         self._elapsed = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
+        # for the C step (symreward.rl.native, env.c): per-env constants, one row each
+        self._packed = torch.stack((self._force_mag, self._polemass_length, self._total_mass,
+                                    self._gravity, self._length, self._masspole,
+                                    self._tau[:, 0]), 1).contiguous()
+        self._native: object | None = None if self.device.type == "cpu" else False
 
     # ---------------------------------------------------------------- state access
     @property
@@ -241,6 +246,9 @@ class BatchedCartPole:
         """
         if not isinstance(actions, Tensor) or actions.device != self.device:
             actions = torch.as_tensor(actions, device=self.device)
+        native = self._native_kernels()
+        if native:
+            return self._native_step(native, actions, reset_noise)
         next_state, terminated = self.dynamics(self.state, actions)
         if reset_noise is None:
             noise = torch.rand(
@@ -261,6 +269,35 @@ class BatchedCartPole:
             final_obs=next_state.to(torch.float32),
             episode_length=torch.where(done, elapsed, 0),
         )
+
+    def _native_kernels(self) -> object | None:
+        """The C kernels (symreward.rl.native) on the CPU, else False; looked up once."""
+        if self._native is None:
+            from symreward.rl.native import kernels
+
+            self._native = kernels() or False
+        return self._native
+
+    def _native_step(self, native: object, actions: Tensor, reset_noise: Tensor | None) -> StepResult:
+        """:meth:`step` in one C call (env.c: the same float64 operations in the same order)."""
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape ({self.num_envs},), got {tuple(actions.shape)}")
+        if actions.is_floating_point() or actions.is_complex():
+            raise TypeError(f"actions must be an integer or bool tensor, got {actions.dtype}")
+        push_right = actions if actions.dtype == torch.bool else actions == 1
+        if reset_noise is None:
+            noise = torch.rand((self.num_envs, 4), generator=self._generator, dtype=torch.float64)
+        else:
+            noise = self._check_noise(reset_noise).contiguous()
+        state, elapsed, obs, final_obs, terminated, truncated, length = native.cartpole_step(
+            self.state.contiguous(), self._elapsed.contiguous(), push_right.contiguous(),
+            self._packed, noise, reset_low=self.reset_low, reset_high=self.reset_high,
+            max_steps=self.max_episode_steps, x_threshold=X_THRESHOLD,
+            theta_threshold=THETA_THRESHOLD)
+        self._state, self._elapsed = state, elapsed
+        return StepResult(obs=obs, reward=torch.ones(self.num_envs, dtype=torch.float32),
+                          terminated=terminated, truncated=truncated, final_obs=final_obs,
+                          episode_length=length)
 
     def __repr__(self) -> str:
         return f"BatchedCartPole(num_envs={self.num_envs}, device={str(self.device)!r})"

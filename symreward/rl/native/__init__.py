@@ -89,6 +89,9 @@ class Kernels:
             "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr],
             "hash32_fill": [_ptr, _i64, _i64, _i64, _ptr],
             "permutations": [_ptr, _i64, _i64, _ptr],
+            "cartpole_step": [_i64, _ptr, _ptr, _ptr, _ptr, _ptr, ctypes.c_double, ctypes.c_double,
+                              _i64, ctypes.c_double, ctypes.c_double, _ptr, _ptr, _ptr, _ptr, _ptr,
+                              _ptr, _ptr],
         }
         for name, args in sigs.items():
             fn = getattr(lib, name)
@@ -197,6 +200,31 @@ class Kernels:
         out = torch.empty_like(bits)
         self.lib.permutations(bits.data_ptr(), bits.shape[0], bits.shape[1], out.data_ptr())
         return out
+
+    def cartpole_step(self, state: Tensor, elapsed: Tensor, push_right: Tensor, params: Tensor,
+                      noise: Tensor, *, reset_low: float, reset_high: float, max_steps: int,
+                      x_threshold: float, theta_threshold: float) -> tuple[Tensor, ...]:
+        """One step of B CartPoles (see env.c): returns new_state (B, 4) float64, new_elapsed,
+        obs (B, 4) float32, final_obs, terminated, truncated, episode_length."""
+        B = state.shape[0]
+        _check(state, torch.float64)
+        _check(elapsed, torch.int64)
+        _check(push_right, torch.bool)
+        _check(params, torch.float64)
+        _check(noise, torch.float64)
+        new_state = torch.empty(B, 4, dtype=torch.float64)
+        new_elapsed = torch.empty(B, dtype=torch.int64)
+        obs = torch.empty(B, 4)
+        final_obs = torch.empty(B, 4)
+        terminated = torch.empty(B, dtype=torch.bool)
+        truncated = torch.empty(B, dtype=torch.bool)
+        length = torch.empty(B, dtype=torch.int64)
+        self.lib.cartpole_step(B, state.data_ptr(), elapsed.data_ptr(), push_right.data_ptr(),
+                               params.data_ptr(), noise.data_ptr(), reset_low, reset_high,
+                               max_steps, x_threshold, theta_threshold, new_state.data_ptr(),
+                               new_elapsed.data_ptr(), obs.data_ptr(), final_obs.data_ptr(),
+                               terminated.data_ptr(), truncated.data_ptr(), length.data_ptr())
+        return new_state, new_elapsed, obs, final_obs, terminated, truncated, length
 
     PPOCoef = _PPOCoef
     Adam = _Adam

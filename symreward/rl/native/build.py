@@ -1,4 +1,4 @@
-"""Build and load the fused C kernels (``kernels.c``) with the system C compiler.
+"""Build and load the fused C kernels (``kernels.c``, ``env.c``) with the system C compiler.
 
 The library is compiled on first use with ``-O3 -march=native`` into a per-user cache
 (``$SYMREWARD_CACHE`` or ``~/.cache/symreward``), keyed by the source, the flags, the compiler
@@ -21,10 +21,17 @@ from pathlib import Path
 
 __all__ = ["load", "build_error", "cache_dir"]
 
-SOURCE = Path(__file__).with_name("kernels.c")
-# Fast-math is for the compile step only: linking with it would add crtfastmath.o (GCC < 13 does
-# so even for shared libraries), which turns on flush-to-zero for the whole Python process.
-FLAGS = ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math", "-std=c99", "-fPIC")
+# Each source with its compile flags. The network kernels use fast-math (reassociated sums,
+# vectorised reductions); the environment must round exactly like gymnasium, so it is compiled
+# strictly (no fast-math, no FMA contraction). Fast-math is for the compile step only: linking
+# with it adds crtfastmath.o (GCC < 13 does so even for shared libraries), which would turn on
+# flush-to-zero for the whole Python process.
+_HERE = Path(__file__).parent
+SOURCES = {
+    _HERE / "kernels.c": ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math",
+                          "-std=c99", "-fPIC"),
+    _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
+}
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -58,8 +65,8 @@ def _compiler() -> str | None:
 
 def _build(cc: str) -> Path:
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    key = hashlib.sha256("\n".join([SOURCE.read_text(), " ".join(FLAGS), version, _cpu_flags()])
-                         .encode()).hexdigest()[:16]
+    parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)}" for src, flags in SOURCES.items()]
+    key = hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
     target = cache_dir() / "native" / f"kernels-{key}.so"
     if target.exists():
         return target
@@ -67,14 +74,15 @@ def _build(cc: str) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
-        obj = tmp + ".o"
-        for cmd in ([cc, *FLAGS, "-c", "-o", obj, str(SOURCE)], [cc, "-shared", "-o", tmp, obj, "-lm"]):
+        objs = [f"{tmp}.{src.stem}.o" for src in SOURCES]
+        cmds = [[cc, *flags, "-c", "-o", obj, str(src)] for (src, flags), obj in zip(SOURCES.items(), objs)]
+        for cmd in [*cmds, [cc, "-shared", "-o", tmp, *objs, "-lm"]]:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
             if proc.returncode != 0:
                 raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[-2000:]}")
         os.replace(tmp, target)  # atomic: concurrent builders each install a complete file
     finally:
-        for leftover in (tmp, tmp + ".o"):
+        for leftover in (tmp, *(f"{tmp}.{src.stem}.o" for src in SOURCES)):
             if os.path.exists(leftover):
                 os.unlink(leftover)
     return target
