@@ -110,8 +110,7 @@ def test_dqn_fp32_step_matches_torch_reference(lib: Kernels, max_norm: float | N
             if max_norm is not None:
                 per_agent_clip_(ref, K, max_norm)
             opt.step(step=step)
-            t_out = fused_target.forward(batch[..., 4:8], net0=0, nets=K)
-            stats = fused.dqn_step(batch, t_out, a0=0, gamma=cfg.gamma, lr=1e-3,
+            stats = fused.dqn_step(batch, target=fused_target, a0=0, gamma=cfg.gamma, lr=1e-3,
                                    max_norm=max_norm, step=step).clone()
             np.testing.assert_allclose(stats.numpy(), torch.stack((td, qm), 1).numpy(),
                                        rtol=1e-5, atol=1e-6)

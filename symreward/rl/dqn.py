@@ -116,11 +116,12 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     qnet = build_q_net(seeds, cfg, device=device)
     target = StackedMLP(K, qnet.sizes, activation="relu", device=device)
     target.flat.copy_(qnet.flat)
-    fused = (make_fused_trainer(qnet, nets_per_agent=1, precision=cfg.precision, eps=cfg.adam_eps)
-             if use_fused else None)
+    fused = (make_fused_trainer(qnet, nets_per_agent=1, precision=cfg.precision, eps=cfg.adam_eps,
+                                batch_rows=cfg.batch_size) if use_fused else None)
     # the target network only runs forward passes: its trainer's Adam state stays unused
     fused_target = (make_fused_trainer(target, nets_per_agent=1, precision=cfg.precision,
-                                       eps=cfg.adam_eps) if fused is not None else None)
+                                       eps=cfg.adam_eps, batch_rows=cfg.batch_size)
+                    if fused is not None else None)
     opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
     q_out = torch.empty(K, E, 2, device=device)
     tracker = EpisodeTracker(K, E, device=device)
@@ -214,9 +215,7 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
                 batch = replay.view(K * cap, ROW).index_select(0, rows_idx[g0:g1].reshape(-1)).view(
                     g1 - g0, cfg.batch_size, ROW)
                 if fused is not None:
-                    t_out = fused_target.forward(batch[..., OBS_DIM:2 * OBS_DIM], net0=g0,
-                                                 nets=g1 - g0)
-                    stats = fused.dqn_step(batch, t_out, a0=g0, gamma=cfg.gamma,
+                    stats = fused.dqn_step(batch, target=fused_target, a0=g0, gamma=cfg.gamma,
                                            lr=cfg.learning_rate, max_norm=cfg.max_grad_norm,
                                            step=trains)
                     td, qm = stats[:, 0], stats[:, 1]

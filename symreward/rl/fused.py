@@ -84,11 +84,15 @@ class FusedMLPTrainer:
         kernels: from :func:`symreward.rl.native.kernels`.
         precision: "bf16" or "fp32" for the hidden-to-hidden matmuls.
         betas, eps: Adam's.
+        batch_rows: rows of the training steps' minibatches. With bf16, the standard sizes
+            (4 -> 64 -> 64 -> 2), a multiple of 32 rows and a CPU with AMX, each step runs
+            agent by agent in one C call on AMX tiles (``self.amx``); otherwise torch's bmm
+            does the hidden matmuls between the C kernels.
     """
 
     def __init__(self, net: StackedMLP, *, nets_per_agent: int, kernels: Kernels,
                  precision: Precision, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+                 eps: float = 1e-8, batch_rows: int | None = None) -> None:
         if len(net.sizes) != 4:
             raise ValueError("FusedMLPTrainer needs exactly two hidden layers")
         if net.flat.device.type != "cpu":
@@ -106,7 +110,16 @@ class FusedMLPTrainer:
         self.M1 = MLPBuffers(sizes, net._views(self.m_flat))
         self.M2 = MLPBuffers(sizes, net._views(self.v_flat))
         n, h1, h2 = net.n, sizes[1], sizes[2]
-        if self.mm_dtype == torch.bfloat16:
+        self.amx = (precision == "bf16" and kernels.has_amx and sizes == (4, 64, 64, 2)
+                    and batch_rows is not None and batch_rows % 32 == 0)
+        self.W2v = self.W2tv = None
+        if self.amx:
+            self.W2 = torch.empty(n, h1, h2, dtype=torch.bfloat16)     # for rollouts, forward()
+            self.W2t = None
+            self.W2v = torch.empty(n, h1 * h2, dtype=torch.bfloat16)   # AMX operand of h1 @ W2
+            self.W2tv = torch.empty(n, h1 * h2, dtype=torch.bfloat16)  # ... of dz2 @ W2^T
+            self._amx_ws = kernels.amx_workspace(int(batch_rows))
+        elif self.mm_dtype == torch.bfloat16:
             self.W2 = torch.empty(n, h1, h2, dtype=torch.bfloat16)     # W2 in bf16
             self.W2t = torch.empty(n, h2, h1, dtype=torch.bfloat16)    # W2^T in bf16
         else:
@@ -119,7 +132,12 @@ class FusedMLPTrainer:
         """Recompute the W2 copies from the fp32 weights (after writing ``net.flat`` directly)."""
         bf = self.mm_dtype == torch.bfloat16
         self.k.refresh_shadows(self.P, net0=0, nets=self.net.n, W2b=self.W2 if bf else None,
-                               W2tb=self.W2t if bf else None, W2t=None if bf else self.W2t)
+                               W2tb=self.W2t if bf else None, W2t=None if bf else self.W2t,
+                               W2v=self.W2v, W2tv=self.W2tv)
+
+    def _adam(self, lr: float, max_norm: float | None, step: int) -> Kernels.Adam:
+        return Kernels.Adam(max_norm=-1.0 if max_norm is None else float(max_norm), lr=float(lr),
+                            beta1=self.betas[0], beta2=self.betas[1], eps=self.eps, step=int(step))
 
     def workspace(self, nets: int, rows: int) -> _Workspace:
         """Scratch buffers for ``nets`` networks x ``rows`` rows (allocated once per shape)."""
@@ -137,7 +155,7 @@ class FusedMLPTrainer:
         nets = out.shape[0]
         self.k.mlp_fwd(self.P, nets=nets, net0=net0, net_step=net_step, nets_per_in=npi, x=x,
                        act=self.act, W2b=self.W2 if self.mm_dtype == torch.bfloat16 else None,
-                       out=out)
+                       out=out, round_z2=not self.amx)
         return out
 
     def forward(self, x: Tensor, *, net0: int, nets: int, net_step: int = 1,
@@ -163,8 +181,7 @@ class FusedMLPTrainer:
         torch.bmm(ws.dz2, self.W2t[net0:net0 + nets], out=ws.dh1)
         self.k.hidden1_bwd(self.P, self.G, nets=nets, net0=net0, nets_per_in=self.npa, x=x,
                            h1=ws.h1, dh1=ws.dh1, act=self.act)
-        hyper = Kernels.Adam(max_norm=-1.0 if max_norm is None else float(max_norm), lr=float(lr),
-                             beta1=self.betas[0], beta2=self.betas[1], eps=self.eps, step=int(step))
+        hyper = self._adam(lr, max_norm, step)
         bf = self.mm_dtype == torch.bfloat16
         self.k.clip_adam(self.P, self.G, self.M1, self.M2, a0=a0, agents=agents,
                          nets_per_agent=self.npa, gW2=ws.gW2, hyper=hyper,
@@ -178,6 +195,13 @@ class FusedMLPTrainer:
         :func:`symreward.rl.ppo.ppo_minibatch_grads`). Returns stats (G, 3): loss, value loss,
         entropy (a workspace view: copy before the next call)."""
         agents, rows = mb.shape[0], mb.shape[1]
+        if self.amx:
+            stats, norms = self._amx_outputs(agents, 3)
+            self.k.ppo_agents_step_amx(self.P, self.G, self.M1, self.M2, a0=a0, mb=mb, coef=coef,
+                                       hyper=self._adam(lr, max_norm, step), W2b=self.W2,
+                                       W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws,
+                                       stats=stats, norms=norms)
+            return stats
         x = mb[..., :4]
         nets, net0 = agents * 2, a0 * 2
         ws = self.workspace(nets, rows)
@@ -193,12 +217,45 @@ class FusedMLPTrainer:
         self._backward_and_step(ws, x, a0=a0, agents=agents, lr=lr, max_norm=max_norm, step=step)
         return stats
 
-    def dqn_step(self, batch: Tensor, target_out: Tensor, *, a0: int, gamma: float, lr: float,
-                 max_norm: float | None, step: int) -> Tensor:
-        """One DQN step of agents ``a0..a0+G-1``; batch (G, M, 11) replay rows, target_out
-        (G, M, O) the target network's Q-values of the next observations. Returns stats (G, 2):
-        TD loss, mean Q of the taken actions (a workspace view)."""
+    def ppo_update(self, data: Tensor, *, a0: int, minibatches: int, coef: object, lr: float,
+                   max_norm: float, first_step: int) -> Tensor:
+        """A whole PPO update phase of agents ``a0..a0+K-1`` on AMX (requires ``self.amx``): data
+        (K, minibatches * M, 9) with minibatch i in rows [i M, (i + 1) M), Adam steps
+        first_step + i. Agent by agent, so each agent's parameters stay in cache. Returns stats
+        (K, minibatches, 3): loss, value loss, entropy."""
+        if not self.amx:
+            raise RuntimeError("ppo_update needs the AMX path (see FusedMLPTrainer.amx)")
+        K = data.shape[0]
+        stats = torch.empty(K, minibatches, 3)
+        norms = torch.empty(K, minibatches)
+        self.k.ppo_update_amx(self.P, self.G, self.M1, self.M2, a0=a0, data=data.contiguous(),
+                              minibatches=minibatches, coef=coef,
+                              hyper=self._adam(lr, max_norm, first_step), W2b=self.W2,
+                              W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws, stats=stats,
+                              norms=norms)
+        return stats
+
+    def _amx_outputs(self, agents: int, width: int) -> tuple[Tensor, Tensor]:
+        key = (agents, -width)
+        if key not in self._ws:
+            self._ws[key] = (torch.empty(agents, width), torch.empty(agents))  # type: ignore[assignment]
+        return self._ws[key]  # type: ignore[return-value]
+
+    def dqn_step(self, batch: Tensor, *, target: FusedMLPTrainer, a0: int, gamma: float,
+                 lr: float, max_norm: float | None, step: int) -> Tensor:
+        """One DQN step of agents ``a0..a0+G-1``; batch (G, M, 11) replay rows, ``target`` the
+        target networks' trainer (forward passes only). Returns stats (G, 2): TD loss, mean Q
+        of the taken actions (a workspace view)."""
         agents, rows = batch.shape[0], batch.shape[1]
+        if self.amx and target.amx:
+            stats, norms = self._amx_outputs(agents, 2)
+            self.k.dqn_agents_step_amx(self.P, self.G, self.M1, self.M2, target.P, target.W2v,
+                                       a0=a0, batch=batch, gamma=gamma,
+                                       hyper=self._adam(lr, max_norm, step), W2b=self.W2,
+                                       W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws,
+                                       stats=stats, norms=norms)
+            return stats
+        target_out = target.forward(batch[..., 4:8], net0=a0, nets=agents)
         x = batch[..., :4]
         ws = self.workspace(agents, rows)
         self.k.hidden1_fwd(self.P, nets=agents, net0=a0, net_step=1, nets_per_in=1, x=x,
@@ -216,7 +273,8 @@ class FusedMLPTrainer:
 
 
 def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, eps: float,
-                       betas: tuple[float, float] = (0.9, 0.999)) -> FusedMLPTrainer | None:
+                       betas: tuple[float, float] = (0.9, 0.999),
+                       batch_rows: int | None = None) -> FusedMLPTrainer | None:
     """A :class:`FusedMLPTrainer` for ``net``, or None where the trainers must use their torch
     implementation: a device other than the CPU, a network without exactly two hidden layers, or
     no kernel library (``SYMREWARD_NATIVE=0``, no C compiler). ``precision`` may be "auto"."""
@@ -226,4 +284,5 @@ def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, 
     if lib is None:
         return None
     return FusedMLPTrainer(net, nets_per_agent=nets_per_agent, kernels=lib,
-                           precision=resolve_precision(precision), betas=betas, eps=eps)
+                           precision=resolve_precision(precision), betas=betas, eps=eps,
+                           batch_rows=batch_rows)

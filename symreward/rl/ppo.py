@@ -157,8 +157,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     env = BatchedCartPole([a.env for a in agents for _ in range(E)], device=device)
     streams = AgentStreams(seeds, device=device)
     net = build_ppo_net(seeds, cfg, device=device)
-    fused = (make_fused_trainer(net, nets_per_agent=2, precision=cfg.precision, eps=cfg.adam_eps)
-             if use_fused else None)
+    fused = (make_fused_trainer(net, nets_per_agent=2, precision=cfg.precision, eps=cfg.adam_eps,
+                                batch_rows=M) if use_fused else None)
     opt = StackedAdam(net, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
     loss_coef = _kernel_coef(cfg) if fused is not None else None
     tracker = EpisodeTracker(K, E, device=device)
@@ -185,6 +185,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     total = num_updates * N
     n_mb = cfg.update_epochs * cfg.num_minibatches
     group = K if agent_group is None else max(1, int(agent_group))
+    if fused is not None and fused.amx:
+        group = K  # the AMX update runs agent by agent anyway: one gather, one call
     # preallocated (small long-lived allocations between big temporaries fragment the heap)
     vl_all = torch.zeros(K, num_updates, device=device)
     en_all = torch.zeros(K, num_updates, device=device)
@@ -256,6 +258,13 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
             sub = net.subset(2 * g0, 2 * g1) if fused is None else None
             rows = (perm[g0:g1] + row_offset[: g1 - g0]).view(-1)
             shuffled = data[g0:g1].reshape(-1, 9).index_select(0, rows).view(g1 - g0, -1, 9)
+            if fused is not None and fused.amx:  # all minibatches of the group in one C call
+                stats = fused.ppo_update(shuffled, a0=g0, minibatches=n_mb, coef=loss_coef, lr=lr,
+                                         max_norm=cfg.max_grad_norm,
+                                         first_step=(update - 1) * n_mb + 1)
+                v_sum[g0:g1] = stats[..., 1].sum(1)
+                e_sum[g0:g1] = stats[..., 2].sum(1)
+                continue
             for i in range(cfg.update_epochs * cfg.num_minibatches):
                 mb = shuffled[:, i * M:(i + 1) * M]
                 step = (update - 1) * n_mb + i + 1

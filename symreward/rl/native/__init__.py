@@ -77,7 +77,8 @@ class Kernels:
         sigs = {
             "hidden1_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _ptr],
             "head_fwd": [_ptr, _i64, _i64, _i64, _i64, _ptr, _int, _int, _ptr, _ptr],
-            "mlp_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _ptr],
+            "mlp_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _int,
+                        _ptr],
             "ppo_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _ptr, _ptr, _ptr, _int,
                              _ptr, _int, _ptr],
             "dqn_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _f32, _ptr, _ptr, _ptr,
@@ -85,9 +86,10 @@ class Kernels:
             "hidden1_bwd": [_ptr, _ptr, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _ptr, _ptr,
                             _int, _int],
             "clip_adam": [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _ptr, _int, _ptr, _ptr, _ptr,
-                          _ptr, _ptr],
-            "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr],
+                          _ptr, _ptr, _ptr, _ptr],
+            "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr, _ptr, _ptr],
             "hash32_fill": [_ptr, _i64, _i64, _i64, _ptr],
+            "amx_workspace_floats": [_i64],
             "permutations": [_ptr, _i64, _i64, _ptr],
             "cartpole_step": [_i64, _ptr, _ptr, _ptr, _ptr, _ptr, ctypes.c_double, ctypes.c_double,
                               _i64, ctypes.c_double, ctypes.c_double, _ptr, _ptr, _ptr, _ptr, _ptr,
@@ -97,6 +99,19 @@ class Kernels:
             fn = getattr(lib, name)
             fn.argtypes = args
             fn.restype = None
+        lib.amx_enable.argtypes, lib.amx_enable.restype = [], _int
+        lib.amx_workspace_floats.restype = _i64
+        self.has_amx = bool(lib.amx_enable())
+        if self.has_amx:
+            lib.ppo_agents_step_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _ptr, _i64,
+                                                _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
+            lib.dqn_agents_step_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _i64, _i64,
+                                                _i64, _ptr, _i64, _f32, _ptr, _ptr, _ptr, _ptr,
+                                                _ptr, _ptr, _ptr]
+            lib.ppo_update_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _i64, _ptr,
+                                           _i64, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
+            lib.ppo_agents_step_amx.restype = lib.dqn_agents_step_amx.restype = None
+            lib.ppo_update_amx.restype = None
 
     @staticmethod
     def _strided(x: Tensor) -> tuple[int, int, int]:
@@ -128,15 +143,15 @@ class Kernels:
                           _p(h2), out.data_ptr())
 
     def mlp_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, nets_per_in: int,
-                x: Tensor, act: int, W2b: Tensor | None, out: Tensor) -> None:
+                x: Tensor, act: int, W2b: Tensor | None, out: Tensor, round_z2: bool = True) -> None:
         """Whole forward pass, out (nets, M, O); with ``W2b`` the hidden matmul is done as the
-        bf16 training path does it."""
+        bf16 training path does it (``round_z2``: torch's bf16 bmm, which rounds its output)."""
         ptr, bs, rs = self._strided(x)
         _check(out, torch.float32)
         if W2b is not None:
             _check(W2b, torch.bfloat16)
         self.lib.mlp_fwd(net.ref, nets, net0, net_step, nets_per_in, x.shape[1], ptr, bs, rs, act,
-                         _p(W2b), out.data_ptr())
+                         _p(W2b), int(round_z2), out.data_ptr())
 
     def ppo_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, mb: Tensor, h2: Tensor,
                      out: Tensor, coef: _PPOCoef, act: int, dz2: Tensor, stats: Tensor) -> None:
@@ -181,11 +196,74 @@ class Kernels:
         _check(norms, torch.float32)
         self.lib.clip_adam(params.ref, grad.ref, m.ref, v.ref, a0, agents, nets_per_agent,
                            gW2.data_ptr(), _bf(gW2), ctypes.byref(hyper), _p(W2b), _p(W2tb),
-                           _p(W2t), norms.data_ptr())
+                           _p(W2t), None, None, norms.data_ptr())
 
     def refresh_shadows(self, params: MLPBuffers, *, net0: int, nets: int, W2b: Tensor | None,
-                        W2tb: Tensor | None, W2t: Tensor | None) -> None:
-        self.lib.refresh_shadows(params.ref, net0, nets, _p(W2b), _p(W2tb), _p(W2t))
+                        W2tb: Tensor | None, W2t: Tensor | None, W2v: Tensor | None = None,
+                        W2tv: Tensor | None = None) -> None:
+        """Recompute the W2 copies (see clip_adam in kernels.c) of nets net0..net0+nets-1."""
+        self.lib.refresh_shadows(params.ref, net0, nets, _p(W2b), _p(W2tb), _p(W2t), _p(W2v),
+                                 _p(W2tv))
+
+    def amx_workspace(self, rows: int) -> Tensor:
+        """Scratch buffer for the AMX steps with minibatches of ``rows`` rows."""
+        return torch.empty(int(self.lib.amx_workspace_floats(rows)))
+
+    def ppo_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
+                            v: MLPBuffers, *, a0: int, mb: Tensor, coef: _PPOCoef, hyper: _Adam,
+                            W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
+                            norms: Tensor) -> None:
+        """Whole PPO minibatch step (forward, loss, backward, clip, Adam) of agents a0.. on AMX;
+        mb (K, M, 9) view with contiguous rows, M a multiple of 32."""
+        if mb.dtype != torch.float32 or mb.stride(2) != 1 or mb.stride(1) != 9 or mb.shape[1] % 32:
+            raise ValueError("mb must be a (K, M, 9) float32 view with contiguous rows, M % 32 == 0")
+        for t in (W2b, W2v, W2tv):
+            _check(t, torch.bfloat16)
+        for t in (ws, stats, norms):
+            _check(t, torch.float32)
+        self.lib.ppo_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, a0, mb.shape[0], mb.shape[1],
+                                     mb.data_ptr(), mb.stride(0), ctypes.byref(coef),
+                                     ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
+                                     W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(),
+                                     norms.data_ptr())
+
+    def ppo_update_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers,
+                       *, a0: int, data: Tensor, minibatches: int, coef: _PPOCoef, hyper: _Adam,
+                       W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
+                       norms: Tensor) -> None:
+        """A whole PPO update of agents a0.., agent by agent: data (K, minibatches * M, 9)
+        contiguous, minibatch i = rows [i M, (i + 1) M), Adam steps hyper.step + i.
+        stats (K, minibatches, 3), norms (K, minibatches)."""
+        _check(data, torch.float32)
+        K, rows = data.shape[0], data.shape[1]
+        if data.shape[2] != 9 or rows % minibatches or (rows // minibatches) % 32:
+            raise ValueError("data must be (K, minibatches * M, 9) with M a multiple of 32")
+        for t in (W2b, W2v, W2tv):
+            _check(t, torch.bfloat16)
+        for t in (ws, stats, norms):
+            _check(t, torch.float32)
+        self.lib.ppo_update_amx(params.ref, grad.ref, m.ref, v.ref, a0, K, rows // minibatches,
+                                minibatches, data.data_ptr(), data.stride(0), ctypes.byref(coef),
+                                ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
+                                W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(), norms.data_ptr())
+
+    def dqn_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
+                            v: MLPBuffers, target: MLPBuffers, target_W2v: Tensor, *, a0: int,
+                            batch: Tensor, gamma: float, hyper: _Adam, W2b: Tensor, W2v: Tensor,
+                            W2tv: Tensor, ws: Tensor, stats: Tensor, norms: Tensor) -> None:
+        """Whole DQN step of agents a0.. on AMX; batch (K, M, 11) contiguous, M % 32 == 0."""
+        _check(batch, torch.float32)
+        if batch.shape[1] % 32:
+            raise ValueError("the AMX step needs a batch size that is a multiple of 32")
+        for t in (target_W2v, W2b, W2v, W2tv):
+            _check(t, torch.bfloat16)
+        for t in (ws, stats, norms):
+            _check(t, torch.float32)
+        self.lib.dqn_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, target.ref,
+                                     target_W2v.data_ptr(), a0, batch.shape[0], batch.shape[1],
+                                     batch.data_ptr(), batch.stride(0), gamma, ctypes.byref(hyper),
+                                     W2b.data_ptr(), W2v.data_ptr(), W2tv.data_ptr(), ws.data_ptr(),
+                                     stats.data_ptr(), norms.data_ptr())
 
     def hash32_fill(self, keys: Tensor, counter: int, n: int) -> Tensor:
         """(K, n) int64: :func:`symreward.rl.rng.hash32` of (keys[k], counter, lane i)."""

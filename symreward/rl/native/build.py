@@ -32,6 +32,9 @@ SOURCES = {
                           "-std=c99", "-fPIC"),
     _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
 }
+# Tried first, dropped if the compiler rejects them (the AMX code is then left out; it only runs
+# where kernels.c's amx_enable() finds the CPU and the OS ready for it).
+OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mamx-tile", "-mamx-bf16")}
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -63,9 +66,16 @@ def _compiler() -> str | None:
     return None
 
 
+def _run(cmd: list[str], cc: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[-2000:]}")
+
+
 def _build(cc: str) -> Path:
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)}" for src, flags in SOURCES.items()]
+    parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)} {' '.join(OPTIONAL_FLAGS.get(src, ()))}"
+             for src, flags in SOURCES.items()]
     key = hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
     target = cache_dir() / "native" / f"kernels-{key}.so"
     if target.exists():
@@ -74,12 +84,18 @@ def _build(cc: str) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
-        objs = [f"{tmp}.{src.stem}.o" for src in SOURCES]
-        cmds = [[cc, *flags, "-c", "-o", obj, str(src)] for (src, flags), obj in zip(SOURCES.items(), objs)]
-        for cmd in [*cmds, [cc, "-shared", "-o", tmp, *objs, "-lm"]]:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-            if proc.returncode != 0:
-                raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[-2000:]}")
+        objs = []
+        for src, flags in SOURCES.items():
+            obj = f"{tmp}.{src.stem}.o"
+            extra = OPTIONAL_FLAGS.get(src, ())
+            try:
+                _run([cc, *flags, *extra, "-c", "-o", obj, str(src)], cc)
+            except RuntimeError:
+                if not extra:
+                    raise
+                _run([cc, *flags, "-c", "-o", obj, str(src)], cc)
+            objs.append(obj)
+        _run([cc, "-shared", "-o", tmp, *objs, "-lm"], cc)
         os.replace(tmp, target)  # atomic: concurrent builders each install a complete file
     finally:
         for leftover in (tmp, *(f"{tmp}.{src.stem}.o" for src in SOURCES)):

@@ -11,6 +11,7 @@
  * vectorises) for whatever CPU it is built on. bf16 values are stored as uint16_t (the upper half
  * of an IEEE float32; rounding to nearest even, as torch does).
  */
+#define _GNU_SOURCE /* syscall() */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -166,13 +167,14 @@ void head_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int6
 
 /* Whole forward pass in fp32 for small M (rollouts): out (nets, M, O).
  * W2b: when not NULL, the hidden matmul uses these bf16 weights (n, H1, H2) and bf16-rounded h1,
- * accumulates in fp32 and rounds z2 to bf16, which is what the bf16 training path computes.
+ * accumulates in fp32 and, with round_z2, rounds z2 to bf16: what the bf16 training path computes
+ * (torch's bf16 bmm rounds its output; the AMX path keeps it in fp32).
  * Rows go in blocks of 4 so that each row of W2 is loaded (and converted) once per block. */
 #define RB 4
 static inline __attribute__((always_inline)) void mlp_fwd_body(
     const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in, int64_t M,
     const float *x, int64_t x_block_stride, int64_t x_row_stride, int act, const uint16_t *W2b,
-    float *out, const int64_t I, const int64_t H1, const int64_t H2, const int64_t O) {
+    int round_z2, float *out, const int64_t I, const int64_t H1, const int64_t H2, const int64_t O) {
     float h1[RB][H1], z[RB][H2], w[H2], w3t[O * H2];
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j * net_step;
@@ -208,7 +210,7 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
                 }
             }
             for (int64_t r = 0; r < R; r++) {
-                if (W2h)
+                if (W2h && round_z2)
                     for (int64_t o = 0; o < H2; o++) z[r][o] = bf2f(f2bf(z[r][o]));
                 for (int64_t o = 0; o < H2; o++) z[r][o] = act_f(z[r][o] + b2[o], act);
                 for (int64_t o = 0; o < O; o++)
@@ -220,13 +222,13 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
 
 void mlp_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in,
              int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride, int act,
-             const uint16_t *W2b, float *out) {
+             const uint16_t *W2b, int round_z2, float *out) {
     if (STANDARD(n))
         mlp_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act,
-                     W2b, out, 4, 64, 64, 2);
+                     W2b, round_z2, out, 4, 64, 64, 2);
     else
         mlp_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act,
-                     W2b, out, n->I, n->H1, n->H2, n->O);
+                     W2b, round_z2, out, n->I, n->H1, n->H2, n->O);
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -279,68 +281,77 @@ typedef struct {
 
 static inline float softplus_f(float d) { return d > 20.0f ? d : log1pf(expf(d)); }
 
+/* PPO loss of one agent's minibatch and its gradient with respect to the two networks' outputs.
+ * rows: row m at rows + m * 9, columns obs(4), action, old logprob, advantage, return, old value;
+ * oa, oc (M, O): actor and critic outputs. Writes dact, dcrit (M, O) and stats[0..2]: loss,
+ * value loss, entropy (means over the minibatch). */
+INLINE void ppo_loss_rows(const float *rows, int64_t M, const float *oa, const float *oc,
+                          const ppo_coef_t *c, float *dact, float *dcrit, float *stats,
+                          const int64_t O) {
+    float adv[M];
+    const float inv_m = 1.0f / (float)M, cc = c->clip_coef;
+    for (int64_t m = 0; m < M; m++) adv[m] = rows[m * 9 + 6];
+    if (c->norm_adv) {
+        double s = 0.0, s2 = 0.0;
+        for (int64_t m = 0; m < M; m++) s += adv[m];
+        const double mean = s / (double)M;
+        for (int64_t m = 0; m < M; m++) s2 += (adv[m] - mean) * (adv[m] - mean);
+        const double sd = M > 1 ? sqrt(s2 / (double)(M - 1)) : NAN; /* torch.std: unbiased */
+        for (int64_t m = 0; m < M; m++) adv[m] = (float)((adv[m] - mean) / (sd + 1e-8));
+    }
+    double pg_sum = 0.0, v_sum = 0.0, ent_sum = 0.0;
+    for (int64_t m = 0; m < M; m++) {
+        const float *r = rows + m * 9;
+        const float a = r[4], old_logp = r[5], ret = r[7], old_v = r[8];
+        const float d = oa[m * O + 1] - oa[m * O + 0], v = oc[m * O + 0];
+        const float logp0 = -softplus_f(d), logp1 = d + logp0;
+        const float p1 = 1.0f / (1.0f + expf(-d)), p0 = 1.0f - p1;
+        const float new_logp = logp0 + a * d;
+        ent_sum += -(p0 * logp0 + p1 * logp1);
+        const float ratio = expf(new_logp - old_logp);
+        const float rc = ratio < 1.0f - cc ? 1.0f - cc : (ratio > 1.0f + cc ? 1.0f + cc : ratio);
+        const float pg1 = -adv[m] * ratio, pg2 = -adv[m] * rc;
+        pg_sum += pg1 > pg2 ? pg1 : pg2;
+        const float g_logp = (pg1 >= pg2 ? -adv[m] : 0.0f) * ratio * inv_m;
+        const float g_d = g_logp * (a - p1) + (c->ent_coef * inv_m) * (p0 * p1 * d);
+        const float diff = v - ret;
+        float g_v;
+        if (c->clip_vloss) {
+            const float dv = v - old_v;
+            const float dvc = dv < -cc ? -cc : (dv > cc ? cc : dv);
+            const float diff_c = old_v + dvc - ret;
+            const float su = diff * diff, sc = diff_c * diff_c;
+            v_sum += 0.5 * (su > sc ? su : sc);
+            g_v = su >= sc ? diff : diff_c * (fabsf(dv) <= cc ? 1.0f : 0.0f);
+        } else {
+            v_sum += 0.5 * diff * diff;
+            g_v = diff;
+        }
+        g_v *= c->vf_coef * inv_m;
+        for (int64_t o = 0; o < O; o++) dact[m * O + o] = dcrit[m * O + o] = 0.0f;
+        dact[m * O + 0] = -g_d;
+        dact[m * O + 1] = g_d;
+        dcrit[m * O + 0] = g_v;
+    }
+    const float pg = (float)(pg_sum / M), vl = (float)(v_sum / M), en = (float)(ent_sum / M);
+    stats[0] = pg - c->ent_coef * en + c->vf_coef * vl;
+    stats[1] = vl;
+    stats[2] = en;
+}
+
 /* PPO loss of agents a0..a0+K-1 (actor = net 2a, critic = net 2a+1) and its backward pass to
- * the hidden layer. mb: agent k's minibatch row m at mb + k * mb_agent_stride + m * 9, columns
- * obs(4), action, old logprob, advantage, return, old value. h2, out: (2K, M, H2), (2K, M, 2)
- * from head_fwd. Writes the output-layer gradients of those nets into g, dz2 (2K, M, H2) and
- * stats (K, 3): loss, value loss, entropy (means over the minibatch). */
+ * the hidden layer. mb: agent k's minibatch row m at mb + k * mb_agent_stride + m * 9 (see
+ * ppo_loss_rows). h2, out: (2K, M, H2), (2K, M, 2) from head_fwd. Writes the output-layer
+ * gradients of those nets into g, dz2 (2K, M, H2) and stats (K, 3). */
 INLINE void ppo_loss_bwd_body(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
                   const float *mb, int64_t mb_agent_stride, const float *h2, const float *out,
                   const ppo_coef_t *c, int act, void *dz2, int dz2_bf16, float *stats,
     const int64_t H, const int64_t O) {
-    float adv[M], dact[M * O], dcrit[M * O];
-    const float inv_m = 1.0f / (float)M, cc = c->clip_coef;
+    float dact[M * O], dcrit[M * O];
     for (int64_t k = 0; k < K; k++) {
-        const float *rows = mb + k * mb_agent_stride;
         const int64_t ja = 2 * k, jc = 2 * k + 1; /* local net indices */
-        for (int64_t m = 0; m < M; m++) adv[m] = rows[m * 9 + 6];
-        if (c->norm_adv) {
-            double s = 0.0, s2 = 0.0;
-            for (int64_t m = 0; m < M; m++) s += adv[m];
-            const double mean = s / (double)M;
-            for (int64_t m = 0; m < M; m++) s2 += (adv[m] - mean) * (adv[m] - mean);
-            const double sd = M > 1 ? sqrt(s2 / (double)(M - 1)) : NAN; /* torch.std: unbiased */
-            for (int64_t m = 0; m < M; m++) adv[m] = (float)((adv[m] - mean) / (sd + 1e-8));
-        }
-        double pg_sum = 0.0, v_sum = 0.0, ent_sum = 0.0;
-        for (int64_t m = 0; m < M; m++) {
-            const float *r = rows + m * 9;
-            const float a = r[4], old_logp = r[5], ret = r[7], old_v = r[8];
-            const float *oa = out + (ja * M + m) * O, *oc = out + (jc * M + m) * O;
-            const float d = oa[1] - oa[0], v = oc[0];
-            const float logp0 = -softplus_f(d), logp1 = d + logp0;
-            const float p1 = 1.0f / (1.0f + expf(-d)), p0 = 1.0f - p1;
-            const float new_logp = logp0 + a * d;
-            ent_sum += -(p0 * logp0 + p1 * logp1);
-            const float ratio = expf(new_logp - old_logp);
-            const float rc = ratio < 1.0f - cc ? 1.0f - cc : (ratio > 1.0f + cc ? 1.0f + cc : ratio);
-            const float pg1 = -adv[m] * ratio, pg2 = -adv[m] * rc;
-            pg_sum += pg1 > pg2 ? pg1 : pg2;
-            const float g_logp = (pg1 >= pg2 ? -adv[m] : 0.0f) * ratio * inv_m;
-            const float g_d = g_logp * (a - p1) + (c->ent_coef * inv_m) * (p0 * p1 * d);
-            const float diff = v - ret;
-            float g_v;
-            if (c->clip_vloss) {
-                const float dv = v - old_v;
-                const float dvc = dv < -cc ? -cc : (dv > cc ? cc : dv);
-                const float diff_c = old_v + dvc - ret;
-                const float su = diff * diff, sc = diff_c * diff_c;
-                v_sum += 0.5 * (su > sc ? su : sc);
-                g_v = su >= sc ? diff : diff_c * (fabsf(dv) <= cc ? 1.0f : 0.0f);
-            } else {
-                v_sum += 0.5 * diff * diff;
-                g_v = diff;
-            }
-            g_v *= c->vf_coef * inv_m;
-            for (int64_t o = 0; o < O; o++) dact[m * O + o] = dcrit[m * O + o] = 0.0f;
-            dact[m * O + 0] = -g_d;
-            dact[m * O + 1] = g_d;
-            dcrit[m * O + 0] = g_v;
-        }
-        const float pg = (float)(pg_sum / M), vl = (float)(v_sum / M), en = (float)(ent_sum / M);
-        stats[k * 3 + 0] = pg - c->ent_coef * en + c->vf_coef * vl;
-        stats[k * 3 + 1] = vl;
-        stats[k * 3 + 2] = en;
+        ppo_loss_rows(mb + k * mb_agent_stride, M, out + ja * M * O, out + jc * M * O, c, dact,
+                      dcrit, stats + 3 * k, O);
         const int64_t nets[2] = {ja, jc};
         const float *douts[2] = {dact, dcrit};
         for (int t = 0; t < 2; t++) {
@@ -362,32 +373,40 @@ void ppo_loss_bwd(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t
         ppo_loss_bwd_body(n, g, a0, K, M, mb, mb_agent_stride, h2, out, c, act, dz2, dz2_bf16, stats, n->H2, n->O);
 }
 
+/* DQN TD loss of one agent's batch and its gradient with respect to the Q-values.
+ * rows: row m at rows + m * 11: obs(4), next_obs(4), action, reward, terminated; q (M, O) online
+ * Q-values, t (M, O) target Q-values of next_obs. Writes dout (M, O), stats[0..1]: TD loss,
+ * mean Q of the taken actions. */
+INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const float *t,
+                          float gamma, float *dout, float *stats, const int64_t O) {
+    double l_sum = 0.0, q_sum = 0.0;
+    for (int64_t m = 0; m < M; m++) {
+        const float *r = rows + m * 11;
+        const float *tm = t + m * O, *qm = q + m * O;
+        float tmax = tm[0];
+        for (int64_t o = 1; o < O; o++) tmax = tm[o] > tmax ? tm[o] : tmax;
+        const float target = r[9] + gamma * tmax * (1.0f - r[10]);
+        const int64_t a = r[8] > 0.5f ? 1 : 0;
+        const float err = qm[a] - target;
+        l_sum += (double)err * err;
+        q_sum += qm[a];
+        for (int64_t o = 0; o < O; o++) dout[m * O + o] = 0.0f;
+        dout[m * O + a] = err * (2.0f / (float)M);
+    }
+    stats[0] = (float)(l_sum / M);
+    stats[1] = (float)(q_sum / M);
+}
+
 /* DQN TD loss of agents a0..a0+K-1 (net a) and its backward pass to the hidden layer.
- * batch rows: obs(4), next_obs(4), action, reward, terminated at batch + k * stride + m * 11.
- * out (K, M, O) online Q-values, tout (K, M, O) target Q-values of next_obs. */
+ * batch: agent k's rows at batch + k * stride (see dqn_loss_rows); out, tout (K, M, O). */
 INLINE void dqn_loss_bwd_body(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
                   const float *batch, int64_t batch_agent_stride, float gamma, const float *h2,
                   const float *out, const float *tout, int act, void *dz2, int dz2_bf16, float *stats,
     const int64_t H, const int64_t O) {
     float dout[M * O];
     for (int64_t k = 0; k < K; k++) {
-        const float *rows = batch + k * batch_agent_stride;
-        double l_sum = 0.0, q_sum = 0.0;
-        for (int64_t m = 0; m < M; m++) {
-            const float *r = rows + m * 11;
-            const float *t = tout + (k * M + m) * O, *q = out + (k * M + m) * O;
-            float tmax = t[0];
-            for (int64_t o = 1; o < O; o++) tmax = t[o] > tmax ? t[o] : tmax;
-            const float target = r[9] + gamma * tmax * (1.0f - r[10]);
-            const int64_t a = r[8] > 0.5f ? 1 : 0;
-            const float err = q[a] - target;
-            l_sum += (double)err * err;
-            q_sum += q[a];
-            for (int64_t o = 0; o < O; o++) dout[m * O + o] = 0.0f;
-            dout[m * O + a] = err * (2.0f / (float)M);
-        }
-        stats[k * 2 + 0] = (float)(l_sum / M);
-        stats[k * 2 + 1] = (float)(q_sum / M);
+        dqn_loss_rows(batch + k * batch_agent_stride, M, out + k * M * O, tout + k * M * O, gamma,
+                      dout, stats + 2 * k, O);
         const int64_t p = a0 + k, zoff = k * M * H;
         void *dz = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
         head_bwd_net(M, H, O, h2 + zoff, dout, n->W3 + p * H * O, act, g->W3 + p * H * O,
@@ -451,11 +470,12 @@ void hidden1_bwd(const mlp_t *n, const mlp_t *g, int64_t nets, int64_t net0, int
 /* ---------------------------------------------------------------------------------------------
  * Per-agent gradient clipping and Adam for agents a0..a0+K-1, each owning nets_per_agent
  * consecutive nets. gW2 (K * nets_per_agent, H1, H2), fp32 or bf16, is the hidden-layer weight
- * gradient from torch; it is copied into g first. torch semantics: clip_grad_norm_ per agent
+ * gradient from torch; it is copied into g first (NULL: it is there already). torch semantics: clip_grad_norm_ per agent
  * (coef = max_norm / (norm + 1e-6), at most 1; no clipping when max_norm <= 0), then Adam
- * (lerp first moment, denom = sqrt(v) / sqrt(1 - b2^t) + eps). Afterwards the bf16 copies of W2
- * (W2b, (n, H1, H2)) and of its transpose (W2tb, (n, H2, H1)) are refreshed when not NULL, and so
- * is the fp32 transpose W2t. norms (K) receives the pre-clip norms. */
+ * (lerp first moment, denom = sqrt(v) / sqrt(1 - b2^t) + eps; the clipped gradient is not
+ * written back). Afterwards the copies of W2 that are not NULL are refreshed: bf16 W2b (n, H1, H2)
+ * and its transpose W2tb (n, H2, H1), the fp32 transpose W2t, and the AMX (VNNI) operands W2v and
+ * W2tv (see write_shadows). norms (K) receives the pre-clip norms. */
 typedef struct {
     float max_norm, lr, beta1, beta2, eps;
     int64_t step;
@@ -476,9 +496,28 @@ static void adam_seg(float *p, float *gr, float *m, float *v, int64_t len, float
     }
 }
 
+/* VNNI layout of a (K, N) bf16 matrix for AMX: element (k, n) at (k / 2) * 2N + 2n + k % 2. */
+static inline int64_t vnni(int64_t k, int64_t n, int64_t N) { return (k >> 1) * 2 * N + 2 * n + (k & 1); }
+
+static void write_shadows(const float *W, int64_t p, int64_t H1, int64_t H2, uint16_t *W2b,
+                          uint16_t *W2tb, float *W2t, uint16_t *W2v, uint16_t *W2tv) {
+    const int64_t base = p * H1 * H2;
+    for (int64_t i = 0; i < H1; i++)
+        for (int64_t o = 0; o < H2; o++) {
+            const float w = W[i * H2 + o];
+            const uint16_t wb = f2bf(w);
+            if (W2b) W2b[base + i * H2 + o] = wb;
+            if (W2tb) W2tb[base + o * H1 + i] = wb;
+            if (W2t) W2t[base + o * H1 + i] = w;
+            if (W2v) W2v[base + vnni(i, o, H2)] = wb;   /* B of h1 @ W2: (H1, H2) */
+            if (W2tv) W2tv[base + vnni(o, i, H1)] = wb; /* B of dz2 @ W2^T: (H2, H1) */
+        }
+}
+
 void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m2, int64_t a0,
                int64_t K, int64_t nets_per_agent, const void *gW2, int gW2_bf16, const adam_t *h,
-               uint16_t *W2b, uint16_t *W2tb, float *W2t, float *norms) {
+               uint16_t *W2b, uint16_t *W2tb, float *W2t, uint16_t *W2v, uint16_t *W2tv,
+               float *norms) {
     const int64_t I = prm->I, H1 = prm->H1, H2 = prm->H2, O = prm->O;
     const int64_t sizes[6] = {I * H1, H1, H1 * H2, H2, H2 * O, O};
     const float b1 = h->beta1, b2 = h->beta2;
@@ -489,7 +528,8 @@ void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m
         for (int64_t t = 0; t < nets_per_agent; t++) {
             const int64_t jl = k * nets_per_agent + t, p = (a0 + k) * nets_per_agent + t;
             float *dst = g->W2 + p * H1 * H2;
-            for (int64_t i = 0; i < H1 * H2; i++) dst[i] = load(gW2, jl * H1 * H2 + i, gW2_bf16);
+            if (gW2) /* NULL: already in g */
+                for (int64_t i = 0; i < H1 * H2; i++) dst[i] = load(gW2, jl * H1 * H2 + i, gW2_bf16);
             float *gs[6] = {g->W1, g->b1, g->W2, g->b2, g->W3, g->b3};
             for (int s = 0; s < 6; s++) sq += seg_sq(gs[s] + p * sizes[s], sizes[s]);
         }
@@ -511,33 +551,16 @@ void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m
                 adam_seg(ps[s] + off, gs[s] + off, ms[s] + off, vs[s] + off, sizes[s], coef,
                          1.0f - b1, b2, 1.0f - b2, step_size, bc2_sqrt, h->eps);
             }
-            const float *W = prm->W2 + p * H1 * H2;
-            if (W2b)
-                for (int64_t i = 0; i < H1 * H2; i++) W2b[p * H1 * H2 + i] = f2bf(W[i]);
-            if (W2tb)
-                for (int64_t i = 0; i < H1; i++)
-                    for (int64_t o = 0; o < H2; o++) W2tb[p * H1 * H2 + o * H1 + i] = f2bf(W[i * H2 + o]);
-            if (W2t)
-                for (int64_t i = 0; i < H1; i++)
-                    for (int64_t o = 0; o < H2; o++) W2t[p * H1 * H2 + o * H1 + i] = W[i * H2 + o];
+            write_shadows(prm->W2 + p * H1 * H2, p, H1, H2, W2b, W2tb, W2t, W2v, W2tv);
         }
     }
 }
 
 /* Refresh the W2 shadows (see clip_adam) of nets net0..net0+nets-1 from the fp32 weights. */
 void refresh_shadows(const mlp_t *prm, int64_t net0, int64_t nets, uint16_t *W2b, uint16_t *W2tb,
-                     float *W2t) {
-    const int64_t H1 = prm->H1, H2 = prm->H2;
-    for (int64_t p = net0; p < net0 + nets; p++) {
-        const float *W = prm->W2 + p * H1 * H2;
-        for (int64_t i = 0; i < H1; i++)
-            for (int64_t o = 0; o < H2; o++) {
-                const float w = W[i * H2 + o];
-                if (W2b) W2b[p * H1 * H2 + i * H2 + o] = f2bf(w);
-                if (W2tb) W2tb[p * H1 * H2 + o * H1 + i] = f2bf(w);
-                if (W2t) W2t[p * H1 * H2 + o * H1 + i] = w;
-            }
-    }
+                     float *W2t, uint16_t *W2v, uint16_t *W2tv) {
+    for (int64_t p = net0; p < net0 + nets; p++)
+        write_shadows(prm->W2 + p * prm->H1 * prm->H2, p, prm->H1, prm->H2, W2b, W2tb, W2t, W2v, W2tv);
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -581,3 +604,179 @@ void permutations(const int64_t *bits, int64_t R, int64_t n, int64_t *out) {
         }
     }
 }
+
+/* ---------------------------------------------------------------------------------------------
+ * AMX path (bf16 tiles, Intel Sapphire Rapids and later): one agent at a time, from the input
+ * layer to Adam, so that its activations (~300 kB) stay in cache. Built when the compiler knows
+ * the AMX intrinsics; used only where amx_enable() says the CPU and the kernel allow it. Only the
+ * standard sizes (4 -> 64 -> 64 -> 2) and batches of a multiple of 32 rows take this path. */
+#if defined(__AMX_TILE__) && defined(__AMX_BF16__)
+#include <immintrin.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+static int amx_state = -1;
+
+/* 1 if AMX tiles can be used by this process (asks Linux for the tile data permission once). */
+int amx_enable(void) {
+    if (amx_state < 0) amx_state = syscall(SYS_arch_prctl, 0x1023 /* ARCH_REQ_XCOMP_PERM */,
+                                           18 /* XFEATURE_XTILEDATA */) == 0;
+    return amx_state;
+}
+
+typedef struct {
+    uint8_t palette, start_row, reserved[14];
+    uint16_t colsb[16];
+    uint8_t rows[16];
+} tile_config_t;
+
+static void amx_begin(void) {
+    tile_config_t c;
+    memset(&c, 0, sizeof c);
+    c.palette = 1;
+    for (int i = 0; i < 8; i++) { c.colsb[i] = 64; c.rows[i] = 16; }
+    _tile_loadconfig(&c);
+}
+
+/* C (M, 64) fp32 = A (M, K) bf16 (row stride lda bytes) @ B (K, 64), B in VNNI layout (see
+ * vnni()). M a multiple of 16, K of 32. Tiles 0-3: C's 16 x 64 stripe; 4: A; 5-7: B. */
+static void amx_mm64(const uint16_t *A, int64_t lda, const uint16_t *Bv, int64_t M, int64_t K,
+                     float *C) {
+    for (int64_t r = 0; r < M; r += 16) {
+        _tile_zero(0); _tile_zero(1); _tile_zero(2); _tile_zero(3);
+        for (int64_t kc = 0; kc < K; kc += 32) {
+            _tile_loadd(4, (const char *)A + r * lda + kc * 2, lda);
+            const uint16_t *b = Bv + (kc / 2) * 128;
+            _tile_loadd(5, b, 256); _tile_dpbf16ps(0, 4, 5);
+            _tile_loadd(6, b + 32, 256); _tile_dpbf16ps(1, 4, 6);
+            _tile_loadd(7, b + 64, 256); _tile_dpbf16ps(2, 4, 7);
+            _tile_loadd(5, b + 96, 256); _tile_dpbf16ps(3, 4, 5);
+        }
+        _tile_stored(0, C + r * 64, 256); _tile_stored(1, C + r * 64 + 16, 256);
+        _tile_stored(2, C + r * 64 + 32, 256); _tile_stored(3, C + r * 64 + 48, 256);
+    }
+}
+
+typedef struct {
+    float *h1, *h2, *dh1, *out;      /* (M, 64) x 3, (M, 2) */
+    uint16_t *h1b, *h1t, *dz2b, *dz2v; /* h1 bf16 (M, 64), its transpose (64, M), dz2 bf16 (M, 64)
+                                          and dz2 in VNNI layout */
+} amx_ws_t;
+
+/* workspace of one net inside a float buffer: 322 * M floats (see amx_workspace_floats) */
+static amx_ws_t amx_slot(float *base, int64_t M) {
+    amx_ws_t w;
+    w.h1 = base;
+    w.h2 = w.h1 + M * 64;
+    w.dh1 = w.h2 + M * 64;
+    w.out = w.dh1 + M * 64;
+    uint16_t *u = (uint16_t *)(w.out + M * 2);
+    w.h1b = u;
+    w.h1t = u + M * 64;
+    w.dz2b = u + 2 * M * 64;
+    w.dz2v = u + 3 * M * 64;
+    return w;
+}
+
+int64_t amx_workspace_floats(int64_t M) { return 2 * (3 * M * 64 + 2 * M + 2 * M * 64) + 64; }
+
+/* forward of net p on rows x (row stride xrs): h1 (+ bf16 copies), z2 by AMX, h2, out */
+static void amx_fwd_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
+                        int act, const uint16_t *W2v, amx_ws_t *w, int keep) {
+    hidden1_fwd_body(P, 1, p, 1, 1, M, x, 0, xrs, act, w->h1, w->h1b, 4, 64);
+    if (keep)
+        for (int64_t m = 0; m < M; m++)
+            for (int64_t o = 0; o < 64; o++) w->h1t[o * M + m] = w->h1b[m * 64 + o];
+    amx_mm64(w->h1b, 128, W2v + p * 4096, M, 64, w->h2);
+    head_fwd_body(P, 1, p, 1, M, w->h2, 0, act, keep ? w->h2 : NULL, w->out, 64, 2);
+}
+
+/* backward of net p from dout (M, 2) = d loss / d out: every gradient of the net into G */
+static void amx_bwd_net(const mlp_t *P, const mlp_t *G, int64_t p, const float *x, int64_t xrs,
+                        int64_t M, int act, const float *dout, const uint16_t *W2tv, amx_ws_t *w) {
+    head_bwd_net(M, 64, 2, w->h2, dout, P->W3 + p * 128, act, G->W3 + p * 128, G->b3 + p * 2,
+                 w->dz2b, 1, G->b2 + p * 64);
+    for (int64_t m = 0; m < M; m++)
+        for (int64_t o = 0; o < 64; o++) w->dz2v[vnni(m, o, 64)] = w->dz2b[m * 64 + o];
+    amx_mm64(w->dz2b, 128, W2tv + p * 4096, M, 64, w->dh1);      /* dh1 = dz2 W2^T */
+    amx_mm64(w->h1t, M * 2, w->dz2v, 64, M, G->W2 + p * 4096);    /* gW2 = h1^T dz2 */
+    hidden1_bwd_body(P, G, 1, p, 1, M, x, 0, xrs, w->h1, w->dh1, 0, act, 4, 64);
+}
+
+/* One PPO minibatch step of agent a (nets 2a, 2a + 1): forward, loss, backward, clipping and
+ * Adam. rows: its minibatch (M rows of 9, see ppo_loss_rows). */
+static void ppo_agent_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+                          int64_t a, int64_t M, const float *rows, const ppo_coef_t *c,
+                          const adam_t *h, uint16_t *W2b, uint16_t *W2v, uint16_t *W2tv,
+                          amx_ws_t *w, float *dact, float *dcrit, float *stats, float *norm) {
+    const int64_t pa = 2 * a;
+    amx_fwd_net(P, pa, rows, 9, M, ACT_TANH, W2v, &w[0], 1);
+    amx_fwd_net(P, pa + 1, rows, 9, M, ACT_TANH, W2v, &w[1], 1);
+    ppo_loss_rows(rows, M, w[0].out, w[1].out, c, dact, dcrit, stats, 2);
+    amx_bwd_net(P, G, pa, rows, 9, M, ACT_TANH, dact, W2tv, &w[0]);
+    amx_bwd_net(P, G, pa + 1, rows, 9, M, ACT_TANH, dcrit, W2tv, &w[1]);
+    clip_adam(P, G, M1, M2, a, 1, 2, NULL, 0, h, W2b, NULL, NULL, W2v, W2tv, norm);
+}
+
+/* PPO minibatch step of agents a0..a0+K-1 (see ppo_loss_bwd, clip_adam), agent by agent.
+ * mb: agent k's rows at mb + k * mb_stride. W2b, W2v, W2tv: shadows refreshed by Adam. */
+void ppo_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+                         int64_t a0, int64_t K, int64_t M, const float *mb, int64_t mb_stride,
+                         const ppo_coef_t *c, const adam_t *h, uint16_t *W2b, uint16_t *W2v,
+                         uint16_t *W2tv, float *ws, float *stats, float *norms) {
+    float dact[M * 2], dcrit[M * 2];
+    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+    amx_begin();
+    for (int64_t k = 0; k < K; k++)
+        ppo_agent_amx(P, G, M1, M2, a0 + k, M, mb + k * mb_stride, c, h, W2b, W2v, W2tv, w, dact,
+                      dcrit, stats + 3 * k, norms + k);
+    _tile_release();
+}
+
+/* A whole PPO update phase of agents a0..a0+K-1: agent k runs its n_mb minibatches (rows
+ * [i * M, (i + 1) * M) of data + k * agent_stride, Adam steps h->step + i) before agent k + 1
+ * starts, so its parameters and Adam moments stay in cache for all of them (agents are
+ * independent, so the order changes nothing else). stats (K, n_mb, 3), norms (K, n_mb). */
+void ppo_update_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+                    int64_t a0, int64_t K, int64_t M, int64_t n_mb, const float *data,
+                    int64_t agent_stride, const ppo_coef_t *c, const adam_t *h, uint16_t *W2b,
+                    uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats, float *norms) {
+    float dact[M * 2], dcrit[M * 2];
+    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+    amx_begin();
+    for (int64_t k = 0; k < K; k++)
+        for (int64_t i = 0; i < n_mb; i++) {
+            adam_t hi = *h;
+            hi.step = h->step + i;
+            ppo_agent_amx(P, G, M1, M2, a0 + k, M, data + k * agent_stride + i * M * 9, c, &hi,
+                          W2b, W2v, W2tv, w, dact, dcrit, stats + (k * n_mb + i) * 3,
+                          norms + k * n_mb + i);
+        }
+    _tile_release();
+}
+
+/* DQN step of agents a0..a0+K-1 (see dqn_loss_bwd): the target network T (its VNNI W2 in TW2v)
+ * on the next observations, then as ppo_agents_step_amx. */
+void dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+                         const mlp_t *T, const uint16_t *TW2v, int64_t a0, int64_t K, int64_t M,
+                         const float *batch, int64_t stride, float gamma, const adam_t *h,
+                         uint16_t *W2b, uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats,
+                         float *norms) {
+    float dout[M * 2];
+    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+    amx_begin();
+    for (int64_t k = 0; k < K; k++) {
+        const float *rows = batch + k * stride;
+        const int64_t p = a0 + k;
+        amx_fwd_net(T, p, rows + 4, 11, M, ACT_RELU, TW2v, &w[1], 0);
+        amx_fwd_net(P, p, rows, 11, M, ACT_RELU, W2v, &w[0], 1);
+        dqn_loss_rows(rows, M, w[0].out, w[1].out, gamma, dout, stats + 2 * k, 2);
+        amx_bwd_net(P, G, p, rows, 11, M, ACT_RELU, dout, W2tv, &w[0]);
+        clip_adam(P, G, M1, M2, p, 1, 1, NULL, 0, h, W2b, NULL, NULL, W2v, W2tv, norms + k);
+    }
+    _tile_release();
+}
+#else
+int amx_enable(void) { return 0; }
+int64_t amx_workspace_floats(int64_t M) { (void)M; return 0; }
+#endif
