@@ -499,19 +499,45 @@ static void adam_seg(float *p, float *gr, float *m, float *v, int64_t len, float
 /* VNNI layout of a (K, N) bf16 matrix for AMX: element (k, n) at (k / 2) * 2N + 2n + k % 2. */
 static inline int64_t vnni(int64_t k, int64_t n, int64_t N) { return (k >> 1) * 2 * N + 2 * n + (k & 1); }
 
+/* Each copy in its own loop nest, written in order (scattered writes are slow): row-major bf16,
+ * transposed bf16 and fp32, and the two VNNI operands, built from bf16 rows (W2b-style) pairs. */
+INLINE void write_shadows_body(const float *W, int64_t base, uint16_t *W2b, uint16_t *W2tb,
+                               float *W2t, uint16_t *W2v, uint16_t *W2tv, const int64_t H1,
+                               const int64_t H2) {
+    uint16_t wb[H1 * H2];
+    for (int64_t i = 0; i < H1 * H2; i++) wb[i] = f2bf(W[i]);
+    if (W2b) memcpy(W2b + base, wb, sizeof wb);
+    if (W2tb)
+        for (int64_t o = 0; o < H2; o++)
+            for (int64_t i = 0; i < H1; i++) W2tb[base + o * H1 + i] = wb[i * H2 + o];
+    if (W2t)
+        for (int64_t o = 0; o < H2; o++)
+            for (int64_t i = 0; i < H1; i++) W2t[base + o * H1 + i] = W[i * H2 + o];
+    if (W2v) /* (H1, H2) operand: rows 2r and 2r + 1 interleaved */
+        for (int64_t r = 0; r < H1 / 2; r++) {
+            uint16_t *out = W2v + base + r * 2 * H2;
+            const uint16_t *a = wb + 2 * r * H2, *b = a + H2;
+            for (int64_t o = 0; o < H2; o++) {
+                out[2 * o] = a[o];
+                out[2 * o + 1] = b[o];
+            }
+        }
+    if (W2tv) /* (H2, H1) operand of W2^T: columns 2r and 2r + 1 of W2 interleaved */
+        for (int64_t r = 0; r < H2 / 2; r++) {
+            uint16_t *out = W2tv + base + r * 2 * H1;
+            for (int64_t i = 0; i < H1; i++) {
+                out[2 * i] = wb[i * H2 + 2 * r];
+                out[2 * i + 1] = wb[i * H2 + 2 * r + 1];
+            }
+        }
+}
+
 static void write_shadows(const float *W, int64_t p, int64_t H1, int64_t H2, uint16_t *W2b,
                           uint16_t *W2tb, float *W2t, uint16_t *W2v, uint16_t *W2tv) {
-    const int64_t base = p * H1 * H2;
-    for (int64_t i = 0; i < H1; i++)
-        for (int64_t o = 0; o < H2; o++) {
-            const float w = W[i * H2 + o];
-            const uint16_t wb = f2bf(w);
-            if (W2b) W2b[base + i * H2 + o] = wb;
-            if (W2tb) W2tb[base + o * H1 + i] = wb;
-            if (W2t) W2t[base + o * H1 + i] = w;
-            if (W2v) W2v[base + vnni(i, o, H2)] = wb;   /* B of h1 @ W2: (H1, H2) */
-            if (W2tv) W2tv[base + vnni(o, i, H1)] = wb; /* B of dz2 @ W2^T: (H2, H1) */
-        }
+    if (H1 == 64 && H2 == 64)
+        write_shadows_body(W, p * 4096, W2b, W2tb, W2t, W2v, W2tv, 64, 64);
+    else
+        write_shadows_body(W, p * H1 * H2, W2b, W2tb, W2t, W2v, W2tv, H1, H2);
 }
 
 void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m2, int64_t a0,
@@ -684,9 +710,10 @@ int64_t amx_workspace_floats(int64_t M) { return 2 * (3 * M * 64 + 2 * M + 2 * M
 static void amx_fwd_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
                         int act, const uint16_t *W2v, amx_ws_t *w, int keep) {
     hidden1_fwd_body(P, 1, p, 1, 1, M, x, 0, xrs, act, w->h1, w->h1b, 4, 64);
-    if (keep)
-        for (int64_t m = 0; m < M; m++)
-            for (int64_t o = 0; o < 64; o++) w->h1t[o * M + m] = w->h1b[m * 64 + o];
+    if (keep) /* transpose in blocks of 16 rows: each output row gets 32 contiguous bytes */
+        for (int64_t m0 = 0; m0 < M; m0 += 16)
+            for (int64_t o = 0; o < 64; o++)
+                for (int64_t j = 0; j < 16; j++) w->h1t[o * M + m0 + j] = w->h1b[(m0 + j) * 64 + o];
     amx_mm64(w->h1b, 128, W2v + p * 4096, M, 64, w->h2);
     head_fwd_body(P, 1, p, 1, M, w->h2, 0, act, keep ? w->h2 : NULL, w->out, 64, 2);
 }
@@ -696,8 +723,14 @@ static void amx_bwd_net(const mlp_t *P, const mlp_t *G, int64_t p, const float *
                         int64_t M, int act, const float *dout, const uint16_t *W2tv, amx_ws_t *w) {
     head_bwd_net(M, 64, 2, w->h2, dout, P->W3 + p * 128, act, G->W3 + p * 128, G->b3 + p * 2,
                  w->dz2b, 1, G->b2 + p * 64);
-    for (int64_t m = 0; m < M; m++)
-        for (int64_t o = 0; o < 64; o++) w->dz2v[vnni(m, o, 64)] = w->dz2b[m * 64 + o];
+    for (int64_t r = 0; r < M / 2; r++) { /* rows 2r and 2r + 1 interleaved */
+        const uint16_t *a = w->dz2b + 2 * r * 64, *b = a + 64;
+        uint16_t *out = w->dz2v + r * 128;
+        for (int64_t o = 0; o < 64; o++) {
+            out[2 * o] = a[o];
+            out[2 * o + 1] = b[o];
+        }
+    }
     amx_mm64(w->dz2b, 128, W2tv + p * 4096, M, 64, w->dh1);      /* dh1 = dz2 W2^T */
     amx_mm64(w->h1t, M * 2, w->dz2v, 64, M, G->W2 + p * 4096);    /* gW2 = h1^T dz2 */
     hidden1_bwd_body(P, G, 1, p, 1, M, x, 0, xrs, w->h1, w->dh1, 0, act, 4, 64);
