@@ -27,6 +27,7 @@ enum { ACT_TANH = 0, ACT_RELU = 1 };
  * constants (fully unrolled inner loops, no aliasing checks): about 2x faster. */
 #define STANDARD(n) ((n)->I == 4 && (n)->H1 == 64 && (n)->H2 == 64 && (n)->O == 2)
 #define INLINE static inline __attribute__((always_inline))
+INLINE void act_row(float *h, const int64_t n, int act);
 
 static inline float bf2f(uint16_t b) {
     uint32_t u = (uint32_t)b << 16;
@@ -76,6 +77,47 @@ static inline float tanh_f(float x) {
 
 static inline float act_f(float x, int act) { return act == ACT_TANH ? tanh_f(x) : (x > 0.0f ? x : 0.0f); }
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+/* tanh_f on 16 lanes, with the division done as a reciprocal estimate plus one Newton step
+ * (relative error ~1e-8, below float precision): the division was the bottleneck. */
+static inline __m512 tanh16(__m512 x) {
+    const __m512 c = _mm512_set1_ps(7.90531110763549805f);
+    const __m512 xc = _mm512_min_ps(_mm512_max_ps(x, _mm512_sub_ps(_mm512_setzero_ps(), c)), c);
+    const __m512 x2 = _mm512_mul_ps(xc, xc);
+    __m512 p = _mm512_set1_ps(-2.76076847742355e-16f);
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(2.00018790482477e-13f));
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(-8.60467152213735e-11f));
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(5.12229709037114e-08f));
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(1.48572235717979e-05f));
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(6.37261928875436e-04f));
+    p = _mm512_fmadd_ps(p, x2, _mm512_set1_ps(4.89352455891786e-03f));
+    p = _mm512_mul_ps(p, xc);
+    __m512 q = _mm512_set1_ps(1.19825839466702e-06f);
+    q = _mm512_fmadd_ps(q, x2, _mm512_set1_ps(1.18534705686654e-04f));
+    q = _mm512_fmadd_ps(q, x2, _mm512_set1_ps(2.26843463243900e-03f));
+    q = _mm512_fmadd_ps(q, x2, _mm512_set1_ps(4.89352518554385e-03f));
+    __m512 r = _mm512_rcp14_ps(q);
+    r = _mm512_mul_ps(r, _mm512_fnmadd_ps(q, r, _mm512_set1_ps(2.0f)));
+    const __m512 t = _mm512_mul_ps(p, r);
+    const __mmask16 tiny = _mm512_cmp_ps_mask(_mm512_abs_ps(x), _mm512_set1_ps(0.0004f), _CMP_LT_OQ);
+    return _mm512_mask_blend_ps(tiny, t, x);
+}
+#endif
+
+/* h[i] = act(h[i]) for i < n */
+INLINE void act_row(float *h, const int64_t n, int act) {
+    if (act != ACT_TANH) {
+        for (int64_t i = 0; i < n; i++) h[i] = h[i] > 0.0f ? h[i] : 0.0f;
+        return;
+    }
+    int64_t i = 0;
+#if defined(__AVX512F__)
+    for (; i + 16 <= n; i += 16) _mm512_storeu_ps(h + i, tanh16(_mm512_loadu_ps(h + i)));
+#endif
+    for (; i < n; i++) h[i] = tanh_f(h[i]);
+}
+
 /* derivative of the activation, from its output h */
 static inline float dact_f(float h, int act) { return act == ACT_TANH ? 1.0f - h * h : (h > 0.0f ? 1.0f : 0.0f); }
 
@@ -112,7 +154,7 @@ INLINE void hidden1_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t
                 const float *w = W + i * H;
                 for (int64_t o = 0; o < H; o++) hr[o] += xv * w[o];
             }
-            for (int64_t o = 0; o < H; o++) hr[o] = act_f(hr[o], act);
+            act_row(hr, H, act);
             if (h1b) {
                 uint16_t *hb = h1b + (j * M + m) * H;
                 for (int64_t o = 0; o < H; o++) hb[o] = f2bf(hr[o]);
@@ -147,11 +189,12 @@ INLINE void head_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t ne
             float *hr = h2 ? h2 + row : hr_local;
             if (z2_bf16) {
                 const uint16_t *z = (const uint16_t *)z2 + row;
-                for (int64_t k = 0; k < H; k++) hr[k] = act_f(bf2f(z[k]) + b2[k], act);
+                for (int64_t k = 0; k < H; k++) hr[k] = bf2f(z[k]) + b2[k];
             } else {
                 const float *z = (const float *)z2 + row;
-                for (int64_t k = 0; k < H; k++) hr[k] = act_f(z[k] + b2[k], act);
+                for (int64_t k = 0; k < H; k++) hr[k] = z[k] + b2[k];
             }
+            act_row(hr, H, act);
             for (int64_t o = 0; o < O; o++) out[(j * M + m) * O + o] = b3[o] + dot(hr, w3t + o * H, H);
         }
     }
@@ -194,7 +237,7 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
                     const float xv = xr[i];
                     for (int64_t o = 0; o < H1; o++) h1[r][o] += xv * W1[i * H1 + o];
                 }
-                for (int64_t o = 0; o < H1; o++) h1[r][o] = act_f(h1[r][o], act);
+                act_row(h1[r], H1, act);
                 if (W2h)
                     for (int64_t o = 0; o < H1; o++) h1[r][o] = bf2f(f2bf(h1[r][o]));
                 for (int64_t o = 0; o < H2; o++) z[r][o] = 0.0f;
@@ -212,7 +255,8 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
             for (int64_t r = 0; r < R; r++) {
                 if (W2h && round_z2)
                     for (int64_t o = 0; o < H2; o++) z[r][o] = bf2f(f2bf(z[r][o]));
-                for (int64_t o = 0; o < H2; o++) z[r][o] = act_f(z[r][o] + b2[o], act);
+                for (int64_t o = 0; o < H2; o++) z[r][o] += b2[o];
+                act_row(z[r], H2, act);
                 for (int64_t o = 0; o < O; o++)
                     out[(j * M + m0 + r) * O + o] = b3[o] + dot(z[r], w3t + o * H2, H2);
             }
@@ -637,7 +681,7 @@ void permutations(const int64_t *bits, int64_t R, int64_t n, int64_t *out) {
  * the AMX intrinsics; used only where amx_enable() says the CPU and the kernel allow it. Only the
  * standard sizes (4 -> 64 -> 64 -> 2) and batches of a multiple of 32 rows take this path. */
 #if defined(__AMX_TILE__) && defined(__AMX_BF16__)
-#include <immintrin.h>
+#include <immintrin.h>  /* (again: harmless, guarded) */
 #include <sys/syscall.h>
 #include <unistd.h>
 
