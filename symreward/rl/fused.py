@@ -23,11 +23,12 @@ from typing import Literal
 import torch
 from torch import Tensor
 
+from symreward.envs.cartpole import BatchedCartPole
 from symreward.provenance import cpu_has_bf16_matmul
 from symreward.rl.native import ACT, Kernels, MLPBuffers, kernels
 from symreward.rl.network import StackedMLP
 
-__all__ = ["FusedMLPTrainer", "make_fused_trainer", "resolve_precision", "bf16_fast",
+__all__ = ["FusedMLPTrainer", "RolloutBuffers", "make_fused_trainer", "resolve_precision", "bf16_fast",
            "check_implementation", "IMPLEMENTATIONS"]
 
 IMPLEMENTATIONS = ("auto", "torch")
@@ -55,6 +56,35 @@ def resolve_precision(precision: str) -> Precision:
     if precision not in ("bf16", "fp32"):
         raise ValueError(f"precision must be 'auto', 'bf16' or 'fp32', got {precision!r}")
     return precision  # type: ignore[return-value]
+
+
+class RolloutBuffers:
+    """Per-step outputs of a rollout of ``steps`` steps of K agents x E envs (all contiguous):
+    xs (steps, K, E, 4) observations acted on, logits (steps, K, E, 2) actor outputs (PPO only),
+    actions (steps, K, E) bool, final_obs (steps, K*E, 4) observation after the step (before any
+    reset), terminated, truncated (steps, K*E) bool, lengths (steps, K*E) int64 length of the
+    episode that ended (0 where none did)."""
+
+    def __init__(self, steps: int, agents: int, envs: int, *, logits: bool,
+                 device: str | torch.device = "cpu") -> None:
+        B = agents * envs
+        kw = {"device": device}
+        self.xs = torch.empty(steps, agents, envs, 4, **kw)
+        self.logits = torch.empty(steps, agents, envs, 2, **kw) if logits else None
+        self.actions = torch.empty(steps, agents, envs, dtype=torch.bool, **kw)
+        self.final_obs = torch.empty(steps, B, 4, **kw)
+        self.terminated = torch.empty(steps, B, dtype=torch.bool, **kw)
+        self.truncated = torch.empty(steps, B, dtype=torch.bool, **kw)
+        self.lengths = torch.empty(steps, B, dtype=torch.int64, **kw)
+        self.scratch = torch.empty(B, 2, **kw)
+
+
+def _env_consts(env: BatchedCartPole) -> Kernels.EnvConsts:
+    from symreward.envs.cartpole import THETA_THRESHOLD, X_THRESHOLD
+
+    return Kernels.EnvConsts(reset_low=env.reset_low, reset_high=env.reset_high,
+                             x_threshold=X_THRESHOLD, theta_threshold=THETA_THRESHOLD,
+                             max_steps=env.max_episode_steps)
 
 
 class _Workspace:
@@ -234,6 +264,30 @@ class FusedMLPTrainer:
                               W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws, stats=stats,
                               norms=norms)
         return stats
+
+    def rollout(self, env: BatchedCartPole, obs: Tensor, *, steps: int, u: Tensor,
+                noise: Tensor, out: RolloutBuffers, start: int = 0, rand_a: Tensor | None = None,
+                eps: Tensor | None = None) -> Tensor:
+        """``steps`` steps of every agent's E envs in one C call, written into ``out`` rows
+        ``start..start+steps-1``. PPO (2 nets per agent): action 1 iff u < logit1 - logit0, with
+        u (steps, K, E) logits of uniforms. DQN: epsilon-greedy with u (steps, K, E) uniforms,
+        rand_a (steps, K, E) bool random actions, eps (steps,). noise (steps, K*E, 4) reset
+        noise. obs (K, E, 4): the current observations; returns the next ones."""
+        K, E = obs.shape[0], obs.shape[1]
+        state, elapsed, params = env.native_rollout_views()
+        cur = obs.contiguous().clone()
+        sl = slice(start, start + steps)
+        self.k.rollout(self.P, kind=0 if self.npa == 2 else 1, agents=K, envs=E, steps=steps,
+                       act=self.act, W2b=self.W2 if self.mm_dtype == torch.bfloat16 else None,
+                       round_z2=not self.amx, obs=cur, state=state, elapsed=elapsed,
+                       params=params, consts=_env_consts(env), u=u.contiguous(),
+                       rand_a=None if rand_a is None else rand_a.contiguous(),
+                       eps=None if eps is None else eps.contiguous(), noise=noise.contiguous(),
+                       xs=out.xs[sl], logits=None if out.logits is None else out.logits[sl],
+                       actions=out.actions[sl], final_obs=out.final_obs[sl],
+                       terminated=out.terminated[sl], truncated=out.truncated[sl],
+                       lengths=out.lengths[sl], scratch=out.scratch)
+        return cur
 
     def _amx_outputs(self, agents: int, width: int) -> tuple[Tensor, Tensor]:
         key = (agents, -width)

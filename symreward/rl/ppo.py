@@ -25,7 +25,7 @@ from torch import Tensor
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, PPOConfig
 from symreward.rl.fused import check_implementation as _check_implementation
-from symreward.rl.fused import make_fused_trainer
+from symreward.rl.fused import RolloutBuffers, make_fused_trainer
 from symreward.rl.native import Kernels
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
@@ -162,12 +162,10 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     opt = StackedAdam(net, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
     loss_coef = _kernel_coef(cfg) if fused is not None else None
     tracker = EpisodeTracker(K, E, device=device)
-    logits_all = torch.empty(T, K, E, 2, device=device)  # actor outputs of the rollout
+    buf = RolloutBuffers(T + 1, K, E, logits=True, device=device)  # + the bootstrap obs
 
     def actor_forward(x: Tensor, out: Tensor) -> Tensor:
-        """Actor outputs (K, E, 2) of observations x (K, E, 4), written into out."""
-        if fused is not None:
-            return fused.forward_small(x, out, net0=0, net_step=2, nets_per_in=1)
+        """Actor outputs (K, E, 2) of observations x (K, E, 4), written into out (torch path)."""
         full = net.forward(x.unsqueeze(1).expand(K, 2, E, OBS_DIM).reshape(2 * K, E, OBS_DIM))
         return out.copy_(full.view(K, 2, E, 2)[:, 0])
 
@@ -202,36 +200,38 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         logit_u = torch.log(u) - torch.log1p(-u)
         noise = (bits[..., 1:].to(torch.float64) * (1.0 / 4294967296.0)).reshape(T, B, OBS_DIM)
 
-        obs_l, act_l, rew_l, term_l, trunc_l, fin_l, len_l = ([] for _ in range(7))
-        for t in range(T):
-            x = obs.view(K, E, OBS_DIM)
-            obs_l.append(x)
-            o = actor_forward(x, logits_all[t])
-            act = logit_u[t] < (o[..., 1] - o[..., 0])
-            act_l.append(act)
-            res = env.step(act.view(B), reset_noise=noise[t])
-            obs = res.obs
-            rew_l.append(res.reward)
-            term_l.append(res.terminated)
-            trunc_l.append(res.truncated)
-            fin_l.append(res.final_obs)
-            len_l.append(res.episode_length)
-        obs_l.append(obs.view(K, E, OBS_DIM))                      # bootstrap observations
-        obs_all = torch.stack(obs_l)                                # (T + 1, K, E, 4)
+        if fused is not None:  # the whole rollout in one C call
+            obs = fused.rollout(env, obs.view(K, E, OBS_DIM), steps=T, u=logit_u, noise=noise,
+                                out=buf)
+        else:
+            for t in range(T):
+                x = obs.view(K, E, OBS_DIM)
+                buf.xs[t] = x
+                o = actor_forward(x, buf.logits[t])
+                act = logit_u[t] < (o[..., 1] - o[..., 0])
+                buf.actions[t] = act
+                res = env.step(act.view(B), reset_noise=noise[t])
+                obs = res.obs
+                buf.final_obs[t] = res.final_obs
+                buf.terminated[t] = res.terminated
+                buf.truncated[t] = res.truncated
+                buf.lengths[t] = res.episode_length
+        buf.xs[T] = obs.view(K, E, OBS_DIM)                         # bootstrap observations
+        obs_all = buf.xs                                            # (T + 1, K, E, 4)
         v_all = critic_values(obs_all.permute(1, 0, 2, 3).reshape(K, (T + 1) * E, OBS_DIM))
         v_all = v_all.view(K, T + 1, E).permute(1, 0, 2)            # (T + 1, K, E)
         values, next_value = v_all[:T], v_all[T]
         obs_b = obs_all[:T]                                         # (T, K, E, 4)
-        act_b = torch.stack(act_l).to(torch.float32)                # (T, K, E)
-        rew_b = torch.stack(rew_l).view(T, K, E)
-        done_b = (torch.stack(term_l) | torch.stack(trunc_l)).view(T, K, E)
-        len_b = torch.stack(len_l).view(T, K, E)
+        act_b = buf.actions[:T].to(torch.float32)                   # (T, K, E)
+        rew_b = torch.ones(T, K, E, device=device)                  # CartPole: 1 per step
+        done_b = (buf.terminated[:T] | buf.truncated[:T]).view(T, K, E)
+        len_b = buf.lengths[:T].view(T, K, E)
         tracker.add((update - 1) * N, rew_b, done_b, len_b)
         if shaping.active:
-            fin_b = torch.stack(fin_l).view(T, K, E, OBS_DIM)
+            fin_b = buf.final_obs[:T].view(T, K, E, OBS_DIM)
             rew_b = rew_b + shaping(fin_b, agent_dim=1)
 
-        d = logits_all[..., 1] - logits_all[..., 0]
+        d = buf.logits[:T, ..., 1] - buf.logits[:T, ..., 0]
         logp = -F.softplus(d) + act_b * d
         nonterminal = 1.0 - done_b.to(torch.float32)
         next_values = torch.cat((values[1:], next_value.unsqueeze(0)), 0)

@@ -37,6 +37,12 @@ class _Adam(ctypes.Structure):
                 ("step", _i64)]
 
 
+class _EnvConsts(ctypes.Structure):
+    _fields_ = [("reset_low", ctypes.c_double), ("reset_high", ctypes.c_double),
+                ("x_threshold", ctypes.c_double), ("theta_threshold", ctypes.c_double),
+                ("max_steps", _i64)]
+
+
 class MLPBuffers:
     """The six segments (W1, b1, W2, b2, W3, b3) of one flat buffer of a two-hidden-layer
     StackedMLP, as the C struct the kernels take. ``buf`` must outlive this object."""
@@ -90,6 +96,8 @@ class Kernels:
             "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr, _ptr, _ptr],
             "hash32_fill": [_ptr, _i64, _i64, _i64, _ptr],
             "amx_workspace_floats": [_i64],
+            "rollout": [_ptr, _int, _i64, _i64, _i64, _int, _ptr, _int, _ptr, _ptr, _ptr, _ptr,
+                        _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr],
             "permutations": [_ptr, _i64, _i64, _ptr],
             "cartpole_step": [_i64, _ptr, _ptr, _ptr, _ptr, _ptr, ctypes.c_double, ctypes.c_double,
                               _i64, ctypes.c_double, ctypes.c_double, _ptr, _ptr, _ptr, _ptr, _ptr,
@@ -264,6 +272,39 @@ class Kernels:
                                      batch.data_ptr(), batch.stride(0), gamma, ctypes.byref(hyper),
                                      W2b.data_ptr(), W2v.data_ptr(), W2tv.data_ptr(), ws.data_ptr(),
                                      stats.data_ptr(), norms.data_ptr())
+
+    def rollout(self, net: MLPBuffers, *, kind: int, agents: int, envs: int, steps: int, act: int,
+                W2b: Tensor | None, round_z2: bool, obs: Tensor, state: Tensor, elapsed: Tensor,
+                params: Tensor, consts: _EnvConsts, u: Tensor, rand_a: Tensor | None,
+                eps: Tensor | None, noise: Tensor, xs: Tensor, logits: Tensor | None,
+                actions: Tensor, final_obs: Tensor, terminated: Tensor, truncated: Tensor,
+                lengths: Tensor, scratch: Tensor) -> None:
+        """``steps`` env steps of ``agents`` x ``envs`` CartPoles (see rollout in kernels.c).
+        Per-step arrays have ``steps`` rows of B = agents * envs entries (x4 for states)."""
+        B = agents * envs
+        checks = [(obs, torch.float32, B * 4), (state, torch.float64, B * 4),
+                  (elapsed, torch.int64, B), (params, torch.float64, B * 7),
+                  (u, torch.float32, steps * B), (noise, torch.float64, steps * B * 4),
+                  (xs, torch.float32, steps * B * 4), (actions, torch.bool, steps * B),
+                  (final_obs, torch.float32, steps * B * 4), (terminated, torch.bool, steps * B),
+                  (truncated, torch.bool, steps * B), (lengths, torch.int64, steps * B),
+                  (scratch, torch.float32, B * 2)]
+        if kind == 0:
+            checks.append((logits, torch.float32, steps * B * 2))
+        else:
+            checks += [(rand_a, torch.bool, steps * B), (eps, torch.float32, steps)]
+        for t, dtype, numel in checks:
+            _check(t, dtype)
+            if t.numel() < numel:
+                raise ValueError(f"rollout buffer too small: {t.numel()} < {numel}")
+        self.lib.rollout(net.ref, kind, agents, envs, steps, act, _p(W2b), int(round_z2),
+                         obs.data_ptr(), state.data_ptr(), elapsed.data_ptr(), params.data_ptr(),
+                         ctypes.byref(consts), u.data_ptr(), _p(rand_a), _p(eps), noise.data_ptr(),
+                         xs.data_ptr(), _p(logits), actions.data_ptr(), final_obs.data_ptr(),
+                         terminated.data_ptr(), truncated.data_ptr(), lengths.data_ptr(),
+                         scratch.data_ptr())
+
+    EnvConsts = _EnvConsts
 
     def hash32_fill(self, keys: Tensor, counter: int, n: int) -> Tensor:
         """(K, n) int64: :func:`symreward.rl.rng.hash32` of (keys[k], counter, lane i)."""
