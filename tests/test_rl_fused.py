@@ -206,3 +206,24 @@ def test_native_cartpole_step_matches_the_torch_step(lib: Kernels) -> None:
         torch.testing.assert_close(envs[0].state, envs[1].state, rtol=0, atol=1e-12)
         resets += int((a.episode_length > 0).sum())
     assert resets > 100  # both terminations and truncations (60 steps) happened
+
+
+def test_ctypes_signatures_match_the_c_prototypes(lib: Kernels) -> None:
+    # a missing argtype silently truncates a pointer to a C int (and crashes later)
+    import re
+    from pathlib import Path
+
+    import symreward.rl.native as native
+
+    src = "".join((Path(native.__file__).parent / name).read_text() for name in ("kernels.c", "env.c"))
+    protos = {m.group(1): m.group(2) for m in
+              re.finditer(r"^(?:void|int|int64_t) (\w+)\(([^)]*)\)\s*\{", src, flags=re.M)}
+    checked = 0
+    for name, params in protos.items():
+        fn = getattr(lib.lib, name)
+        if fn.argtypes is None:
+            continue  # not bound (e.g. the AMX entry points on a CPU without AMX)
+        arity = 0 if params.strip() in ("", "void") else params.count(",") + 1
+        assert len(fn.argtypes) == arity, name
+        checked += 1
+    assert checked >= 12

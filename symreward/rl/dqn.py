@@ -22,7 +22,7 @@ from torch import Tensor
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, DQNConfig
 from symreward.rl.fused import check_implementation as _check_implementation
-from symreward.rl.fused import make_fused_trainer
+from symreward.rl.fused import RolloutBuffers, make_fused_trainer
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 from symreward.rl.population import torch_threads
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
@@ -123,12 +123,13 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
                                        eps=cfg.adam_eps, batch_rows=cfg.batch_size)
                     if fused is not None else None)
     opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
-    q_out = torch.empty(K, E, 2, device=device)
     tracker = EpisodeTracker(K, E, device=device)
     cap = cfg.buffer_size
     replay = torch.zeros(K, cap, ROW, device=device)
     row_offset = (torch.arange(K, device=device) * cap).unsqueeze(1)
     group = K if agent_group is None else max(1, int(agent_group))
+    if fused is not None and fused.amx:
+        group = K  # the AMX step runs agent by agent anyway: one gather, one call
     filled, write_pos = 0, 0
 
     noise0 = streams.uniform("init_reset", 0, (E, OBS_DIM), dtype=torch.float64)
@@ -143,48 +144,62 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     train_steps: list[int] = []
     trains = 0
     track: dict[str, list[Tensor]] = {"rew": [], "done": [], "len": []}
+    track_rows = 0
     track_start = 0
     block = -1
     u_eps = rand_a = noise = None
     report_every = max(F, 500 // E)
 
+    buf = RolloutBuffers(F, K, E, logits=False, device=device)
     i = 0
     while i < n_iter:
         chunk_end = min(i + F, n_iter)
-        xs, fins, acts_l, rews, terms = [], [], [], [], []
-        for it in range(i, chunk_end):
+        n = chunk_end - i
+        t = 0
+        while t < n:  # pieces that stay inside one block of random numbers
+            it = i + t
             if it // RAND_BLOCK != block:
                 block = it // RAND_BLOCK
                 bits = streams.bits("rollout", block, (RAND_BLOCK, E, 6)).permute(1, 0, 2, 3)
-                u_eps = (bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)
-                rand_a = (bits[..., 1] & 1).to(torch.bool)
+                u_eps = ((bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)).contiguous()
+                rand_a = (bits[..., 1] & 1).to(torch.bool).contiguous()
                 noise = (bits[..., 2:].to(torch.float64) * (1.0 / 4294967296.0)).reshape(
                     RAND_BLOCK, B, OBS_DIM)
             j = it % RAND_BLOCK
-            eps = _epsilon(cfg, it * E)
-            x = obs.view(K, E, OBS_DIM)
-            q = fused.forward_small(x, q_out) if fused is not None else qnet.forward(x)
-            greedy = q[..., 1] > q[..., 0]
-            act = torch.where(u_eps[j] < eps, rand_a[j], greedy)
-            res = env.step(act.view(B), reset_noise=noise[j])
-            obs = res.obs
-            xs.append(x)
-            fins.append(res.final_obs)
-            acts_l.append(act)
-            rews.append(res.reward)
-            terms.append(res.terminated)
-            track["rew"].append(res.reward)
-            track["done"].append(res.terminated | res.truncated)
-            track["len"].append(res.episode_length)
-        n = chunk_end - i
-        # rows (K, n*E, 11) in (iteration, env) order
+            piece = min(n - t, RAND_BLOCK - j)
+            eps = torch.tensor([_epsilon(cfg, (it + s) * E) for s in range(piece)],
+                               dtype=torch.float32, device=device)
+            if fused is not None:  # `piece` env steps of every agent in one C call
+                obs = fused.rollout(env, obs.view(K, E, OBS_DIM), steps=piece,
+                                    u=u_eps[j:j + piece], noise=noise[j:j + piece], out=buf,
+                                    start=t, rand_a=rand_a[j:j + piece], eps=eps)
+            else:
+                for s in range(piece):
+                    x = obs.view(K, E, OBS_DIM)
+                    buf.xs[t + s] = x
+                    q = qnet.forward(x)
+                    greedy = q[..., 1] > q[..., 0]
+                    act = torch.where(u_eps[j + s] < eps[s], rand_a[j + s], greedy)
+                    buf.actions[t + s] = act
+                    res = env.step(act.view(B), reset_noise=noise[j + s])
+                    obs = res.obs
+                    buf.final_obs[t + s] = res.final_obs
+                    buf.terminated[t + s] = res.terminated
+                    buf.truncated[t + s] = res.truncated
+                    buf.lengths[t + s] = res.episode_length
+            t += piece
+        # rows (K, n*E, 11) in (iteration, env) order; CartPole's reward is 1 per step
         rows = torch.cat((
-            torch.stack(xs, 1),
-            torch.stack(fins, 0).view(n, K, E, OBS_DIM).transpose(0, 1),
-            torch.stack(acts_l, 1).unsqueeze(-1).to(torch.float32),
-            torch.stack(rews, 0).view(n, K, E, 1).transpose(0, 1),
-            torch.stack(terms, 0).view(n, K, E, 1).transpose(0, 1).to(torch.float32),
+            buf.xs[:n].transpose(0, 1),
+            buf.final_obs[:n].view(n, K, E, OBS_DIM).transpose(0, 1),
+            buf.actions[:n].transpose(0, 1).unsqueeze(-1).to(torch.float32),
+            torch.ones(K, n, E, 1, device=device),
+            buf.terminated[:n].view(n, K, E, 1).transpose(0, 1).to(torch.float32),
         ), -1).reshape(K, n * E, ROW)
+        track["rew"].append(torch.ones(n, B, device=device))
+        track["done"].append(buf.terminated[:n] | buf.truncated[:n])
+        track["len"].append(buf.lengths[:n].clone())
+        track_rows += n
         if shaping.active:
             rows[..., 9] += shaping(rows[..., OBS_DIM:2 * OBS_DIM], agent_dim=0)
         pos = (write_pos + torch.arange(n * E, device=device)) % cap
@@ -195,12 +210,13 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
         filled = min(filled + n * E, cap)
         i = chunk_end
 
-        if len(track["rew"]) >= 512 or i == n_iter:
-            T = len(track["rew"])
-            tracker.add(track_start * E, torch.stack(track["rew"]).view(T, K, E),
-                        torch.stack(track["done"]).view(T, K, E), torch.stack(track["len"]).view(T, K, E))
+        if track_rows >= 512 or i == n_iter:
+            T = track_rows
+            tracker.add(track_start * E, torch.cat(track["rew"]).view(T, K, E),
+                        torch.cat(track["done"]).view(T, K, E), torch.cat(track["len"]).view(T, K, E))
             track_start += T
             track = {"rew": [], "done": [], "len": []}
+            track_rows = 0
 
         if n == F and i * E > cfg.learning_starts:
             idx = streams.bits("replay", trains, (cfg.batch_size,)) % filled
