@@ -41,10 +41,16 @@ def _assert_same(pop, solo) -> None:
                                    rtol=METRIC_RTOL, atol=1e-7)
 
 
-IMPLS = ["bf16", "fp32", "torch"]
+IMPLS = ["bf16", "bf16-bmm", "fp32", "torch"]  # bf16: AMX where the CPU has it; bf16-bmm: never
 
 
-def _precision(impl: str) -> str:
+def _precision(impl: str, monkeypatch: pytest.MonkeyPatch) -> str:
+    if impl == "bf16-bmm":
+        from symreward.rl.native import kernels
+
+        if kernels() is not None:
+            monkeypatch.setattr(kernels(), "has_amx", False)
+        return "bf16"
     return "fp32" if impl == "torch" else impl
 
 
@@ -53,8 +59,8 @@ def _implementation(impl: str) -> str:
 
 
 @pytest.mark.parametrize("impl", IMPLS)
-def test_ppo_agent_in_population_equals_solo(impl: str) -> None:
-    cfg = PPOConfig(total_timesteps=512 * 3, precision=_precision(impl))
+def test_ppo_agent_in_population_equals_solo(impl: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = PPOConfig(total_timesteps=512 * 3, precision=_precision(impl, monkeypatch))
     how = _implementation(impl)
     pop = train_ppo(SPECS, cfg, keep_params=True, agent_group=2, implementation=how)  # agent 4 alone
     for k in (1, 4):
@@ -64,10 +70,10 @@ def test_ppo_agent_in_population_equals_solo(impl: str) -> None:
 
 
 @pytest.mark.parametrize("impl", IMPLS)
-def test_dqn_agent_in_population_equals_solo(impl: str) -> None:
+def test_dqn_agent_in_population_equals_solo(impl: str, monkeypatch: pytest.MonkeyPatch) -> None:
     # small buffer so it wraps; target copied every 20 trains
     cfg = DQNConfig(total_timesteps=1500, learning_starts=300, buffer_size=500,
-                    target_network_frequency=20, precision=_precision(impl))
+                    target_network_frequency=20, precision=_precision(impl, monkeypatch))
     how = _implementation(impl)
     pop = train_dqn(SPECS, cfg, keep_params=True, agent_group=2, implementation=how)  # agent 4 alone
     for k in (0, 4):

@@ -3,7 +3,8 @@
 Tolerances: in fp32 the fused step computes the same sums in another order (and tanh by a
 rational approximation), so gradients agree to 1e-5 relative and parameters after five Adam
 steps to 1e-6 absolute. In bf16 the hidden matmuls round their operands to 8 mantissa bits, so
-gradients agree with fp32 to about 1 % (measured 0.3 %).
+gradients agree with fp32 to about 1 % for PPO (measured 0.3 %) and 5 % for DQN (measured 2 %:
+its TD error is a small difference of two rounded values).
 """
 
 from __future__ import annotations
@@ -227,3 +228,93 @@ def test_ctypes_signatures_match_the_c_prototypes(lib: Kernels) -> None:
         assert len(fn.argtypes) == arity, name
         checked += 1
     assert checked >= 12
+
+
+def _amx(lib: Kernels) -> None:
+    if not lib.has_amx:
+        pytest.skip("this CPU (or kernel) has no AMX tiles")
+
+
+def test_amx_whole_update_equals_minibatch_by_minibatch_steps(lib: Kernels) -> None:
+    # the update runs agent by agent (all minibatches of agent 0, then agent 1, ...): the same
+    # arithmetic as minibatch by minibatch, so the parameters must agree bit for bit
+    _amx(lib)
+    cfg = PPOConfig()
+    K, M, n_mb = 3, 128, 4
+    data = torch.cat([_minibatch(K, M, seed=i) for i in range(n_mb)], 1)
+    with torch.inference_mode():
+        nets = [build_ppo_net(range(K), cfg, device=CPU) for _ in range(2)]
+        a, b = (FusedMLPTrainer(n, nets_per_agent=2, kernels=lib, precision="bf16",
+                                eps=cfg.adam_eps, batch_rows=M) for n in nets)
+        assert a.amx and b.amx
+        stats = a.ppo_update(data, a0=0, minibatches=n_mb, coef=_kernel_coef(cfg), lr=2.5e-4,
+                             max_norm=0.5, first_step=1)
+        for i in range(n_mb):
+            s = b.ppo_step(data[:, i * M:(i + 1) * M], a0=0, coef=_kernel_coef(cfg), lr=2.5e-4,
+                           max_norm=0.5, step=i + 1)
+            assert torch.equal(stats[:, i], s)
+    assert torch.equal(nets[0].flat, nets[1].flat)
+
+
+def test_amx_steps_are_close_to_fp32(lib: Kernels) -> None:
+    _amx(lib)
+    K, M = 4, 128
+    grads = {}
+    with torch.inference_mode():
+        cfg = PPOConfig()
+        mb = _minibatch(K, M)
+        for precision, rows in (("fp32", None), ("bf16", M)):
+            net = build_ppo_net(range(K), cfg, device=CPU)
+            fused = FusedMLPTrainer(net, nets_per_agent=2, kernels=lib, precision=precision,
+                                    eps=cfg.adam_eps, batch_rows=rows)
+            assert fused.amx == (precision == "bf16")
+            fused.ppo_step(mb, a0=0, coef=_kernel_coef(cfg), lr=2.5e-4, max_norm=1e9, step=1)
+            grads["ppo", precision] = net.grad_flat.clone()
+        dcfg = DQNConfig()
+        batch = torch.randn(K, M, 11, generator=torch.Generator().manual_seed(4))
+        batch[..., 8] = (batch[..., 8] > 0).float()
+        batch[..., 10] = (batch[..., 10] > 1).float()
+        for precision, rows in (("fp32", None), ("bf16", M)):
+            net = build_q_net(range(K), dcfg, device=CPU)
+            target = StackedMLP(K, net.sizes, activation="relu")
+            target.flat.copy_(net.flat * 0.9)
+            mk = lambda n: FusedMLPTrainer(n, nets_per_agent=1, kernels=lib, precision=precision,
+                                           batch_rows=rows)
+            fused, fused_target = mk(net), mk(target)
+            fused.dqn_step(batch, target=fused_target, a0=0, gamma=0.99, lr=1e-3, max_norm=None,
+                           step=1)
+            grads["dqn", precision] = net.grad_flat.clone()
+    # measured: PPO 0.3 %, DQN 2 % (the TD error is a small difference of two rounded values)
+    for algo, tol in (("ppo", 1e-2), ("dqn", 5e-2)):
+        err = _rel(grads[algo, "bf16"], grads[algo, "fp32"])
+        assert 1e-5 < err < tol, (algo, err)
+
+
+@pytest.mark.parametrize("how", ["disabled", "no compiler"])
+def test_without_the_kernels_training_falls_back_to_torch(how: str, tmp_path) -> None:
+    import json
+    import os
+
+    code = ("import warnings, json\n"
+            "warnings.simplefilter('always')\n"
+            "from symreward.rl import AgentSpec, PPOConfig, train_population\n"
+            "from symreward.rl.native import kernels, build_error\n"
+            "with warnings.catch_warnings(record=True) as w:\n"
+            "    r = train_population('ppo', [AgentSpec(seed=0)], config=PPOConfig(total_timesteps=1024))\n"
+            "print(json.dumps({'kernels': kernels() is not None, 'why': build_error(),\n"
+            "                  'warned': any('torch implementation' in str(x.message) for x in w),\n"
+            "                  'episodes': int(len(r[0].episode_lengths))}))\n")
+    env = {**os.environ, "SYMREWARD_CACHE": str(tmp_path)}
+    if how == "disabled":
+        env["SYMREWARD_NATIVE"] = "0"
+    else:  # only the interpreter's own folder on PATH: no cc, gcc or clang
+        env["PATH"] = str(tmp_path)
+        env.pop("CC", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=env)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["kernels"] is False and got["episodes"] > 0
+    if how == "disabled":  # asked for: no warning
+        assert "SYMREWARD_NATIVE" in got["why"] and not got["warned"]
+    else:
+        assert "no C compiler" in got["why"] and got["warned"]
