@@ -39,7 +39,8 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
           device: str, precision: str, implementation: str) -> None:
     """Measure PPO and DQN training throughput (env-steps/s summed over agents, updates included),
     the fp32 GEMM rate, FLOPs per env-step, and each rate as a fraction of the ceiling
-    (GEMM rate / FLOPs per env-step)."""
+    (GEMM rate / FLOPs per env-step). The GEMM rate is the best of timings taken before every
+    measurement and at the end (the machine's peak, whatever else it was doing)."""
     agents = _parse_agents(agents_text)
     import torch
 
@@ -55,8 +56,8 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
     def show(algo: str, row: dict) -> None:
         if not as_json:
             click.echo(f"{algo:>4}  K={row['agents']:>4}  {row['env_steps_per_s']:>11,.0f} env-steps/s  "
-                       f"({row['fraction_of_ceiling']:.1%} of ceiling; min {row['min']:,.0f}, "
-                       f"max {row['max']:,.0f}, {row['repeats']} runs)")
+                       f"(min {row['min']:,.0f}, max {row['max']:,.0f}, {row['repeats']} runs)",
+                       err=True)
 
     result = run_bench(agents=agents, steps=steps, repeats=repeats, algos=algos, device=device,
                        on_result=show, precision=precision, implementation=implementation)
@@ -69,7 +70,13 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
     c = result["ceiling"]
     impl = result["implementation"]
     click.echo(f"training: {impl['kernels']} kernels, {impl['precision']} hidden matmuls"
+               + (", AMX" if impl.get("amx") == "yes" else "")
                + (f" ({impl['why']})" if "why" in impl else ""))
+    for algo in algos:
+        for row in result[algo]:
+            click.echo(f"{algo:>4}  K={row['agents']:>4}  {row['env_steps_per_s']:>11,.0f} env-steps/s  "
+                       f"{row['fraction_of_ceiling']:6.1%} of ceiling  (min {row['min']:,.0f}, "
+                       f"max {row['max']:,.0f}, {row['repeats']} runs)")
     click.echo(f"fp32 GEMM: {c['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['gemm']})")
     for algo in algos:
         click.echo(f"{algo}: {c[algo]['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "

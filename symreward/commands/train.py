@@ -77,6 +77,7 @@ class TrainRun:
     results: list[Any]  # list[symreward.rl.TrainingResult]
     wall_time_s: float
     versions: dict[str, str] = field(default_factory=dict)
+    implementation: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: run description plus per-seed figures."""
@@ -88,7 +89,7 @@ class TrainRun:
                 "shaping_clip": list(self.shaping_clip) if self.shaping_clip else None,
                 "device": self.device, "total_steps": self.results[0].total_steps if self.results else 0,
                 "num_seeds": len(self.results), "solved": solved,
-                "wall_time_s": round(self.wall_time_s, 3),
+                "wall_time_s": round(self.wall_time_s, 3), "implementation": self.implementation,
                 "env_steps_per_s": (sum(r.total_steps for r in self.results) / self.wall_time_s
                                     if self.wall_time_s > 0 else None),
                 "seeds": seeds}
@@ -101,6 +102,7 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
     from symreward.envs import resolve_env
     from symreward.provenance import package_versions
     from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping, config_to_dict, train_population
+    from symreward.rl.fused import describe_implementation
 
     canonical, params = resolve_env(env)
     config = PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
@@ -112,7 +114,8 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
     return TrainRun(algo=algo, env=canonical, env_params=params.as_dict(), shaping=shaping_label,
                     shaping_clip=shaping_clip, seeds=list(seeds), device=device,
                     config=config_to_dict(config), results=results, wall_time_s=wall,
-                    versions=package_versions())
+                    versions=package_versions(),
+                    implementation=describe_implementation(device, config.precision))
 
 
 def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
@@ -124,7 +127,8 @@ def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
     meta = {"command": "train", "algo": run.algo, "env": run.env, "env_params": run.env_params,
             "shaping": run.shaping, "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
             "seeds": run.seeds, "device": run.device, "config": run.config, "versions": run.versions,
-            "wall_time_s": run.wall_time_s, "argv": sys.argv[1:]}
+            "implementation": run.implementation, "wall_time_s": run.wall_time_s,
+            "argv": sys.argv[1:]}
     p = out / "config.json"
     p.write_text(json.dumps(meta, indent=2) + "\n")
     files.append(p)

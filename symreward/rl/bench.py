@@ -16,7 +16,8 @@ __all__ = ["gemm_rate", "training_rate", "default_steps", "bench_config"]
 
 
 def gemm_rate(*, n: int = 1024, repeats: int = 7, iters: int = 10, device: str = "cpu") -> float:
-    """Peak fp32 GEMM rate (FLOP/s) of ``n x n @ n x n``: the best of ``repeats`` timings.
+    """Peak fp32 GEMM rate (FLOP/s) of ``n x n @ n x n``: the best of ``repeats`` timings of
+    ``iters`` products each.
 
     The best, not the median: on a shared machine other work only ever slows a timing down, so
     the fastest one is the closest to what the hardware can do (and the ceiling stays high)."""
@@ -86,41 +87,41 @@ def flops_per_step(algo: str) -> dict[str, float]:
     return ppo_flops_per_step(PPOConfig()) if algo == "ppo" else dqn_flops_per_step(DQNConfig())
 
 
-def implementation_used(device: str, precision: str, implementation: str) -> dict[str, str]:
-    """What the trainers will run: fused C kernels (and their matmul precision) or torch."""
-    from symreward.rl.fused import resolve_precision
-    from symreward.rl.native import build_error, kernels
-
-    if implementation == "torch" or not str(device).startswith("cpu") or kernels() is None:
-        why = build_error() if implementation != "torch" and str(device).startswith("cpu") else None
-        return {"kernels": "torch", "precision": "fp32", **({"why": why} if why else {})}
-    return {"kernels": "fused C", "precision": resolve_precision(precision)}
-
-
 def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: Sequence[str],
               device: str = "cpu", on_result: Callable[[str, dict[str, Any]], None] | None = None,
               precision: str = "auto", implementation: str = "auto") -> dict[str, Any]:
-    """Full benchmark: GEMM rate, then each (algo, K) ``repeats`` times; medians reported."""
-    rate = gemm_rate(device=device)
+    """Full benchmark: each (algo, K) ``repeats`` times (medians reported), with the GEMM rate
+    measured before every row and once more at the end. The ceiling uses the best GEMM rate seen
+    over the whole run, so a slow phase of a shared machine cannot lower it (and raise the
+    fractions); ``on_result`` gets each row as it is measured, without its fraction."""
+    gemms = [gemm_rate(device=device)]
     out: dict[str, Any] = {}
-    ceiling: dict[str, Any] = {"gemm_flops_per_s": rate, "gemm": "fp32 1024x1024 torch.mm, 1 thread, best of 7"
-                               if device == "cpu" else f"fp32 1024x1024 torch.mm on {device}"}
     for algo in algos:
-        fl = flops_per_step(algo)
-        ceiling[algo] = {"flops_per_env_step": fl["total"], "flops_breakdown": fl,
-                         "env_steps_per_s": rate / fl["total"]}
         rows = []
         for k in agents:
+            gemms.append(gemm_rate(device=device, repeats=3))
             n = steps if steps is not None else default_steps(algo, k)
             rates = [training_rate(algo, k, n, device=device, precision=precision,
                                    implementation=implementation) for _ in range(repeats)]
-            med = statistics.median(rates)
-            row = {"agents": k, "env_steps_per_s": med, "fraction_of_ceiling": med / ceiling[algo]["env_steps_per_s"],
-                   "min": min(rates), "max": max(rates), "repeats": repeats, "steps_per_agent": n}
+            row = {"agents": k, "env_steps_per_s": statistics.median(rates), "min": min(rates),
+                   "max": max(rates), "repeats": repeats, "steps_per_agent": n}
             rows.append(row)
             if on_result is not None:
                 on_result(algo, row)
         out[algo] = rows
+    gemms.append(gemm_rate(device=device))
+    rate = max(gemms)
+    what = "fp32 1024x1024 torch.mm, 1 thread" if device == "cpu" else f"fp32 1024x1024 torch.mm on {device}"
+    ceiling: dict[str, Any] = {"gemm_flops_per_s": rate, "gemm": f"{what}, best of {len(gemms)} timings over the run",
+                               "gemm_timings_flops_per_s": gemms}
+    for algo in algos:
+        fl = flops_per_step(algo)
+        ceiling[algo] = {"flops_per_env_step": fl["total"], "flops_breakdown": fl,
+                         "env_steps_per_s": rate / fl["total"]}
+        for row in out[algo]:
+            row["fraction_of_ceiling"] = row["env_steps_per_s"] / ceiling[algo]["env_steps_per_s"]
     out["ceiling"] = ceiling
-    out["implementation"] = implementation_used(device, precision, implementation)
+    from symreward.rl.fused import describe_implementation
+
+    out["implementation"] = describe_implementation(device, precision, implementation)
     return out

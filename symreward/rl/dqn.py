@@ -9,6 +9,9 @@ per-agent counter-based streams, so agent k's run does not depend on K.
 
 Bootstrapping uses ``terminated`` only (a truncated transition bootstraps from the final
 observation, as CleanRL does). Greedy ties pick action 0 (``argmax``).
+
+As in :mod:`symreward.rl.ppo`, the fused C kernels (:mod:`symreward.rl.fused`) run each chunk of
+env steps and each TD update on the CPU; the torch code here is the reference and fallback.
 """
 
 from __future__ import annotations

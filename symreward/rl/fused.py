@@ -29,7 +29,7 @@ from symreward.rl.native import ACT, Kernels, MLPBuffers, kernels
 from symreward.rl.network import StackedMLP
 
 __all__ = ["FusedMLPTrainer", "RolloutBuffers", "make_fused_trainer", "resolve_precision", "bf16_fast",
-           "check_implementation", "IMPLEMENTATIONS"]
+           "check_implementation", "IMPLEMENTATIONS", "describe_implementation"]
 
 IMPLEMENTATIONS = ("auto", "torch")
 
@@ -340,3 +340,20 @@ def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, 
     return FusedMLPTrainer(net, nets_per_agent=nets_per_agent, kernels=lib,
                            precision=resolve_precision(precision), betas=betas, eps=eps,
                            batch_rows=batch_rows)
+
+
+def describe_implementation(device: str | torch.device, precision: str = "auto",
+                            implementation: str = "auto") -> dict[str, str]:
+    """What the trainers run with these settings, for reports and provenance:
+    ``{"kernels": "fused C" | "torch", "precision": "bf16" | "fp32", ["amx": "yes" | "no"],
+    ["why": reason the kernels are not used]}``."""
+    from symreward.rl.native import build_error
+
+    on_cpu = torch.device(device).type == "cpu"
+    lib = kernels() if on_cpu and check_implementation(implementation) else None
+    if lib is None:
+        why = build_error() if on_cpu and implementation == "auto" else None
+        return {"kernels": "torch", "precision": "fp32", **({"why": why} if why else {})}
+    resolved = resolve_precision(precision)
+    return {"kernels": "fused C", "precision": resolved,
+            "amx": "yes" if resolved == "bf16" and lib.has_amx else "no"}

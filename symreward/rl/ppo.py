@@ -11,6 +11,11 @@ on K or on the other agents.
 
 Sampling: action 1 is taken iff ``logit(u) < l1 - l0`` for a uniform u, i.e. with probability
 ``softmax(l)[1]``.
+
+Two implementations of the same algorithm: on the CPU the fused C kernels
+(:mod:`symreward.rl.fused`) run each rollout in one call and each update either agent by agent
+on AMX tiles or group by group around torch's bmm; the torch code here is the reference (and the
+fallback where the kernels cannot be built, and on CUDA). ``implementation="torch"`` forces it.
 """
 
 from __future__ import annotations
