@@ -120,7 +120,8 @@ def test_sigkill_at_several_points_then_resume(tmp_path, kind) -> None:
 @pytest.mark.slow
 def test_sigkill_real_training_cli_then_resume(tmp_path) -> None:
     """The same guarantee through ``symreward evolve`` with real PPO (a tiny config)."""
-    args = ["--set", "search.population=8", "--set", "search.generations=5",
+    # enough generations that the kill lands mid-run even with fast training (~0.2 s each)
+    args = ["--set", "search.population=8", "--set", "search.generations=15",
             "--set", "training.phases=4", "--json"]
     base = [sys.executable, "-c", "from cli import main; main()", "evolve"]
     ref, db = tmp_path / "ref.db", tmp_path / "killed.db"
@@ -129,11 +130,11 @@ def test_sigkill_real_training_cli_then_resume(tmp_path) -> None:
     deadline = time.monotonic() + 300
     while _generations(db) < 2 and child.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.3)
+    time.sleep(0.05)
     assert child.poll() is None, "the run ended before it could be killed"
     child.send_signal(signal.SIGKILL)
     child.wait()
-    assert _generations(db) < 5
+    assert _generations(db) < 15
     subprocess.run([*base, "--db", str(db), "--resume", *args], check=True, capture_output=True,
                    timeout=600)
     assert dump(db) == dump(ref)
