@@ -318,3 +318,17 @@ def test_without_the_kernels_training_falls_back_to_torch(how: str, tmp_path) ->
         assert "SYMREWARD_NATIVE" in got["why"] and not got["warned"]
     else:
         assert "no C compiler" in got["why"] and got["warned"]
+
+
+def test_amx_calls_refuse_minibatches_larger_than_their_workspace(lib: Kernels) -> None:
+    _amx(lib)
+    cfg = PPOConfig()
+    with torch.inference_mode():
+        fused = FusedMLPTrainer(build_ppo_net(range(2), cfg, device=CPU), nets_per_agent=2,
+                                kernels=lib, precision="bf16", batch_rows=128)
+        with pytest.raises(ValueError, match="workspace too small"):
+            fused.ppo_step(_minibatch(2, 256), a0=0, coef=_kernel_coef(cfg), lr=1e-4,
+                           max_norm=0.5, step=1)
+        with pytest.raises(ValueError, match="multiple of 32"):
+            fused.ppo_update(_minibatch(2, 4 * 48), a0=0, minibatches=4, coef=_kernel_coef(cfg),
+                             lr=1e-4, max_norm=0.5, first_step=1)

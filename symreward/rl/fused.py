@@ -1,19 +1,27 @@
-"""Population training steps on the fused C kernels (:mod:`symreward.rl.native`).
+"""Population training on the fused C kernels (:mod:`symreward.rl.native`).
 
 A :class:`FusedMLPTrainer` owns a two-hidden-layer :class:`StackedMLP`, its Adam moments and
-copies of the hidden-to-hidden weights W2 in the matmul precision. One training step of a group
-of agents is
+copies of the hidden-to-hidden weights W2 in the layouts the matmuls want. It runs
 
-    hidden1_fwd (C) -> z2 = h1 @ W2 (torch bmm) -> head_fwd + loss + output-layer backward (C)
-    -> gW2 = h1^T dz2, dh1 = dz2 W2^T (torch bmm) -> hidden1_bwd (C) -> clip + Adam (C)
+* rollouts: :meth:`FusedMLPTrainer.rollout` steps every agent's envs for a whole rollout (PPO)
+  or chunk (DQN) in one C call: policy forward, action, CartPole step;
+* training steps, on one of two paths:
 
-so torch runs only the three big matmuls (bf16 on AMX/AVX512-BF16 hardware when
-``precision="bf16"``: about 4x the fp32 rate here) and everything elementwise happens in one pass
-per network. In bf16 the matmul operands and results are rounded to bf16 and accumulated in
-fp32; master weights, Adam state, activations and every other operation stay fp32.
+  - AMX (``self.amx``: bf16, the standard 4-64-64-2 sizes, minibatches of a multiple of 32 rows
+    and a CPU with AMX tiles): one C call runs the step, or a whole PPO update, agent by agent
+    (forward, loss, backward, clipping, Adam), with the three hidden matmuls on AMX tiles, so an
+    agent's activations, weights and Adam state stay in cache;
+  - otherwise, per group of agents: hidden1_fwd (C) -> z2 = h1 @ W2 (torch bmm) -> head, loss
+    and output-layer backward (C) -> gW2 = h1^T dz2, dh1 = dz2 W2^T (torch bmm) -> hidden1_bwd
+    (C) -> clip + Adam (C); torch runs only the big matmuls (bf16 where asked).
+
+In bf16 the hidden matmuls' operands are rounded to bf16 and accumulated in fp32 (torch's bmm
+also rounds its result to bf16; the AMX path keeps it fp32); master weights, Adam state,
+activations and every other operation stay fp32.
 
 Agent k's step reads only agent k's rows and parameters, so results do not depend on which
-agents share a group (tests/test_rl_fused.py checks this and the agreement with the torch path).
+agents share a group or call (tests/test_rl_fused.py and tests/test_rl_equivalence.py check
+this, and the agreement with the torch implementation).
 """
 
 from __future__ import annotations
@@ -28,10 +36,11 @@ from symreward.provenance import cpu_has_bf16_matmul
 from symreward.rl.native import ACT, Kernels, MLPBuffers, kernels
 from symreward.rl.network import StackedMLP
 
-__all__ = ["FusedMLPTrainer", "RolloutBuffers", "make_fused_trainer", "resolve_precision", "bf16_fast",
+__all__ = ["FusedMLPTrainer", "RolloutBuffers", "make_fused_trainer", "resolve_precision",
            "check_implementation", "IMPLEMENTATIONS", "describe_implementation"]
 
 IMPLEMENTATIONS = ("auto", "torch")
+Precision = Literal["bf16", "fp32"]
 
 
 def check_implementation(implementation: str) -> bool:
@@ -41,18 +50,11 @@ def check_implementation(implementation: str) -> bool:
                          f"got {implementation!r}")
     return implementation == "auto"
 
-Precision = Literal["bf16", "fp32"]
-
-
-def bf16_fast() -> bool:
-    """Whether this CPU has bf16 matrix instructions (AMX-BF16 or AVX512-BF16) for oneDNN."""
-    return cpu_has_bf16_matmul()
-
 
 def resolve_precision(precision: str) -> Precision:
     """``"auto"`` -> ``"bf16"`` where the CPU has bf16 matrix instructions, else ``"fp32"``."""
     if precision == "auto":
-        return "bf16" if bf16_fast() else "fp32"
+        return "bf16" if cpu_has_bf16_matmul() else "fp32"
     if precision not in ("bf16", "fp32"):
         raise ValueError(f"precision must be 'auto', 'bf16' or 'fp32', got {precision!r}")
     return precision  # type: ignore[return-value]
@@ -157,6 +159,7 @@ class FusedMLPTrainer:
             self.W2t = torch.empty(n, h2, h1)                            # W2^T in fp32
         self.refresh_shadows()
         self._ws: dict[tuple[int, int], _Workspace] = {}
+        self._amx_out: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}
 
     def refresh_shadows(self) -> None:
         """Recompute the W2 copies from the fp32 weights (after writing ``net.flat`` directly)."""
@@ -290,10 +293,11 @@ class FusedMLPTrainer:
         return cur
 
     def _amx_outputs(self, agents: int, width: int) -> tuple[Tensor, Tensor]:
-        key = (agents, -width)
-        if key not in self._ws:
-            self._ws[key] = (torch.empty(agents, width), torch.empty(agents))  # type: ignore[assignment]
-        return self._ws[key]  # type: ignore[return-value]
+        """stats (agents, width) and norms (agents,) buffers of the AMX steps, reused."""
+        key = (agents, width)
+        if key not in self._amx_out:
+            self._amx_out[key] = (torch.empty(agents, width), torch.empty(agents))
+        return self._amx_out[key]
 
     def dqn_step(self, batch: Tensor, *, target: FusedMLPTrainer, a0: int, gamma: float,
                  lr: float, max_norm: float | None, step: int) -> Tensor:

@@ -218,6 +218,14 @@ class Kernels:
         """Scratch buffer for the AMX steps with minibatches of ``rows`` rows."""
         return torch.empty(int(self.lib.amx_workspace_floats(rows)))
 
+    def _check_amx_outputs(self, ws: Tensor, rows: int, stats: Tensor, norms: Tensor,
+                           entries: int, width: int) -> None:
+        """The C code trusts these sizes: refuse buffers too small for the call."""
+        if ws.numel() < self.lib.amx_workspace_floats(rows):
+            raise ValueError(f"AMX workspace too small for minibatches of {rows} rows")
+        if stats.numel() < entries * width or norms.numel() < entries:
+            raise ValueError("stats / norms buffers too small")
+
     def ppo_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
                             v: MLPBuffers, *, a0: int, mb: Tensor, coef: _PPOCoef, hyper: _Adam,
                             W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
@@ -230,6 +238,7 @@ class Kernels:
             _check(t, torch.bfloat16)
         for t in (ws, stats, norms):
             _check(t, torch.float32)
+        self._check_amx_outputs(ws, mb.shape[1], stats, norms, mb.shape[0], 3)
         self.lib.ppo_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, a0, mb.shape[0], mb.shape[1],
                                      mb.data_ptr(), mb.stride(0), ctypes.byref(coef),
                                      ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
@@ -251,6 +260,7 @@ class Kernels:
             _check(t, torch.bfloat16)
         for t in (ws, stats, norms):
             _check(t, torch.float32)
+        self._check_amx_outputs(ws, rows // minibatches, stats, norms, K * minibatches, 3)
         self.lib.ppo_update_amx(params.ref, grad.ref, m.ref, v.ref, a0, K, rows // minibatches,
                                 minibatches, data.data_ptr(), data.stride(0), ctypes.byref(coef),
                                 ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
@@ -268,6 +278,7 @@ class Kernels:
             _check(t, torch.bfloat16)
         for t in (ws, stats, norms):
             _check(t, torch.float32)
+        self._check_amx_outputs(ws, batch.shape[1], stats, norms, batch.shape[0], 2)
         self.lib.dqn_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, target.ref,
                                      target_W2v.data_ptr(), a0, batch.shape[0], batch.shape[1],
                                      batch.data_ptr(), batch.stride(0), gamma, ctypes.byref(hyper),
