@@ -197,14 +197,21 @@ class FusedMLPTrainer:
         (nets / nets_per_in, M, I): returns out (nets, M, O), a workspace buffer that the next
         call with the same shape overwrites."""
         npi = self.npa if nets_per_in is None else nets_per_in
+        return self._bmm_forward(x, net0=net0, nets=nets, net_step=net_step, nets_per_in=npi,
+                                 keep=False).out
+
+    def _bmm_forward(self, x: Tensor, *, net0: int, nets: int, net_step: int, nets_per_in: int,
+                     keep: bool) -> _Workspace:
+        """hidden1_fwd (C), z2 = h1 @ W2 (torch bmm), head_fwd (C) into a workspace; ``keep``
+        stores h2 for a backward pass."""
         ws = self.workspace(nets, x.shape[1])
-        self.k.hidden1_fwd(self.P, nets=nets, net0=net0, net_step=net_step, nets_per_in=npi, x=x,
-                           act=self.act, h1=ws.h1, h1b=ws.h1b)
+        self.k.hidden1_fwd(self.P, nets=nets, net0=net0, net_step=net_step,
+                           nets_per_in=nets_per_in, x=x, act=self.act, h1=ws.h1, h1b=ws.h1b)
         lhs = ws.h1b if ws.h1b is not None else ws.h1
         torch.bmm(lhs, self.W2[net0::net_step][:nets], out=ws.z2)
         self.k.head_fwd(self.P, nets=nets, net0=net0, net_step=net_step, z2=ws.z2, act=self.act,
-                        h2=None, out=ws.out)
-        return ws.out
+                        h2=ws.h2 if keep else None, out=ws.out)
+        return ws
 
     def _backward_and_step(self, ws: _Workspace, x: Tensor, *, a0: int, agents: int, lr: float,
                            max_norm: float | None, step: int) -> None:
@@ -227,7 +234,7 @@ class FusedMLPTrainer:
         """One PPO minibatch step of agents ``a0..a0+G-1``; mb (G, M, 9) view (see
         :func:`symreward.rl.ppo.ppo_minibatch_grads`). Returns stats (G, 3): loss, value loss,
         entropy (a workspace view: copy before the next call)."""
-        agents, rows = mb.shape[0], mb.shape[1]
+        agents = mb.shape[0]
         if self.amx:
             stats, norms = self._amx_outputs(agents, 3)
             self.k.ppo_agents_step_amx(self.P, self.G, self.M1, self.M2, a0=a0, mb=mb, coef=coef,
@@ -236,14 +243,8 @@ class FusedMLPTrainer:
                                        stats=stats, norms=norms)
             return stats
         x = mb[..., :4]
-        nets, net0 = agents * 2, a0 * 2
-        ws = self.workspace(nets, rows)
-        self.k.hidden1_fwd(self.P, nets=nets, net0=net0, net_step=1, nets_per_in=2, x=x,
-                           act=self.act, h1=ws.h1, h1b=ws.h1b)
-        lhs = ws.h1b if ws.h1b is not None else ws.h1
-        torch.bmm(lhs, self.W2[net0:net0 + nets], out=ws.z2)
-        self.k.head_fwd(self.P, nets=nets, net0=net0, net_step=1, z2=ws.z2, act=self.act,
-                        h2=ws.h2, out=ws.out)
+        ws = self._bmm_forward(x, net0=2 * a0, nets=2 * agents, net_step=1, nets_per_in=2,
+                               keep=True)
         stats = ws.ppo_stats[:agents]
         self.k.ppo_loss_bwd(self.P, self.G, a0=a0, mb=mb, h2=ws.h2, out=ws.out, coef=coef,
                             act=self.act, dz2=ws.dz2, stats=stats)
@@ -304,7 +305,7 @@ class FusedMLPTrainer:
         """One DQN step of agents ``a0..a0+G-1``; batch (G, M, 11) replay rows, ``target`` the
         target networks' trainer (forward passes only). Returns stats (G, 2): TD loss, mean Q
         of the taken actions (a workspace view)."""
-        agents, rows = batch.shape[0], batch.shape[1]
+        agents = batch.shape[0]
         if self.amx and target.amx:
             stats, norms = self._amx_outputs(agents, 2)
             self.k.dqn_agents_step_amx(self.P, self.G, self.M1, self.M2, target.P, target.W2v,
@@ -315,13 +316,7 @@ class FusedMLPTrainer:
             return stats
         target_out = target.forward(batch[..., 4:8], net0=a0, nets=agents)
         x = batch[..., :4]
-        ws = self.workspace(agents, rows)
-        self.k.hidden1_fwd(self.P, nets=agents, net0=a0, net_step=1, nets_per_in=1, x=x,
-                           act=self.act, h1=ws.h1, h1b=ws.h1b)
-        lhs = ws.h1b if ws.h1b is not None else ws.h1
-        torch.bmm(lhs, self.W2[a0:a0 + agents], out=ws.z2)
-        self.k.head_fwd(self.P, nets=agents, net0=a0, net_step=1, z2=ws.z2, act=self.act,
-                        h2=ws.h2, out=ws.out)
+        ws = self._bmm_forward(x, net0=a0, nets=agents, net_step=1, nets_per_in=1, keep=True)
         stats = ws.dqn_stats[:agents]
         self.k.dqn_loss_bwd(self.P, self.G, a0=a0, batch=batch, gamma=gamma, h2=ws.h2,
                             out=ws.out, target_out=target_out, act=self.act, dz2=ws.dz2,
