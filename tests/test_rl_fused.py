@@ -216,7 +216,7 @@ def test_ctypes_signatures_match_the_c_prototypes(lib: Kernels) -> None:
 
     import symreward.rl.native as native
 
-    src = "".join((Path(native.__file__).parent / name).read_text() for name in ("kernels.c", "env.c"))
+    src = "".join(p.read_text() for p in sorted(Path(native.__file__).parent.glob("*.c")))
     protos = {m.group(1): m.group(2) for m in
               re.finditer(r"^(?:void|int|int64_t) (\w+)\(([^)]*)\)\s*\{", src, flags=re.M)}
     checked = 0
@@ -227,7 +227,7 @@ def test_ctypes_signatures_match_the_c_prototypes(lib: Kernels) -> None:
         arity = 0 if params.strip() in ("", "void") else params.count(",") + 1
         assert len(fn.argtypes) == arity, name
         checked += 1
-    assert checked >= 12
+    assert checked >= 15
 
 
 def _amx(lib: Kernels) -> None:

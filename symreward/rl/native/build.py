@@ -1,4 +1,5 @@
-"""Build and load the fused C kernels (``kernels.c``, ``env.c``) with the system C compiler.
+"""Build and load the C kernels (``kernels.c``: networks, losses, Adam, AMX; ``env.c``:
+CartPole; ``rollout.c``; ``rng.c``) with the system C compiler.
 
 The library is compiled on first use with ``-O3 -march=native`` into a per-user cache
 (``$SYMREWARD_CACHE`` or ``~/.cache/symreward``), keyed by the source, the flags, the compiler
@@ -31,7 +32,10 @@ SOURCES = {
     _HERE / "kernels.c": ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math",
                           "-std=c99", "-fPIC"),
     _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
+    _HERE / "rollout.c": ("-O2", "-std=c99", "-fPIC"),
+    _HERE / "rng.c": ("-O2", "-std=c99", "-fPIC"),
 }
+HEADERS = (_HERE / "common.h",)
 # Tried first, dropped if the compiler rejects them (the AMX code is then left out; it only runs
 # where kernels.c's amx_enable() finds the CPU and the OS ready for it).
 OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mamx-tile", "-mamx-bf16")}
@@ -76,6 +80,7 @@ def _build(cc: str) -> Path:
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
     parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)} {' '.join(OPTIONAL_FLAGS.get(src, ()))}"
              for src, flags in SOURCES.items()]
+    parts += [h.read_text() for h in HEADERS]
     key = hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
     target = cache_dir() / "native" / f"kernels-{key}.so"
     if target.exists():

@@ -4,8 +4,11 @@
 #include <math.h>
 #include <stdint.h>
 
+#include "common.h"
+
 /* params (B, 7): force_mag, polemass_length, total_mass, gravity, length, masspole, tau.
- * state (B, 4) and elapsed (B) are read; new_state, new_elapsed and the outputs are written. */
+ * state (B, 4) and elapsed (B) are read; new_state, new_elapsed and the outputs are written
+ * (new_state may be state and new_elapsed elapsed: each env is read before it is written). */
 void cartpole_step(int64_t B, const double *state, const int64_t *elapsed, const uint8_t *push_right,
                    const double *params, const double *noise, double reset_low, double reset_high,
                    int64_t max_steps, double x_threshold, double theta_threshold,

@@ -16,12 +16,7 @@
 #include <stdint.h>
 #include <string.h>
 
-typedef struct {
-    int64_t I, H1, H2, O;
-    float *W1, *b1, *W2, *b2, *W3, *b3; /* segment starts (net 0) */
-} mlp_t;
-
-enum { ACT_TANH = 0, ACT_RELU = 1 };
+#include "common.h"
 
 /* The thesis's networks (4 -> 64 -> 64 -> 2) get their own copy of each kernel with the sizes as
  * constants (fully unrolled inner loops, no aliasing checks): about 2x faster. */
@@ -631,94 +626,6 @@ void refresh_shadows(const mlp_t *prm, int64_t net0, int64_t nets, uint16_t *W2b
                      float *W2t, uint16_t *W2v, uint16_t *W2tv) {
     for (int64_t p = net0; p < net0 + nets; p++)
         write_shadows(prm->W2 + p * prm->H1 * prm->H2, p, prm->H1, prm->H2, W2b, W2tb, W2t, W2v, W2tv);
-}
-
-/* ---------------------------------------------------------------------------------------------
- * Rollouts: `steps` environment steps of K agents x E CartPoles in one call (policy forward,
- * action, env step; cartpole_step is in env.c). kind 0 = PPO: the actor is net 2k, action 1 iff
- * u < logit1 - logit0 (u = logit of a uniform), logits (steps, K, E, O) are kept. kind 1 = DQN:
- * Q-network k, action = rand_a if u < eps[t] else argmax (ties -> 0). obs (K*E, 4) is the
- * current observation (updated); state, elapsed (the env's, updated in place) and params
- * (K*E, 7) as in cartpole_step. Per step t the outputs xs (obs acted on), final_obs,
- * actions, terminated, truncated, episode_length are written at row t. */
-void cartpole_step(int64_t B, const double *state, const int64_t *elapsed, const uint8_t *push_right,
-                   const double *params, const double *noise, double reset_low, double reset_high,
-                   int64_t max_steps, double x_threshold, double theta_threshold,
-                   double *new_state, int64_t *new_elapsed, float *obs, float *final_obs,
-                   uint8_t *terminated, uint8_t *truncated, int64_t *episode_length);
-
-typedef struct {
-    double reset_low, reset_high, x_threshold, theta_threshold;
-    int64_t max_steps;
-} env_consts_t;
-
-void rollout(const mlp_t *n, int kind, int64_t K, int64_t E, int64_t steps, int act,
-             const uint16_t *W2b, int round_z2, float *obs, double *state, int64_t *elapsed,
-             const double *params, const env_consts_t *ec, const float *u, const uint8_t *rand_a,
-             const float *eps, const double *noise, float *xs, float *logits, uint8_t *actions,
-             float *final_obs, uint8_t *terminated, uint8_t *truncated, int64_t *lengths,
-             float *scratch /* (K*E, O) */) {
-    const int64_t B = K * E, O = n->O;
-    for (int64_t t = 0; t < steps; t++) {
-        memcpy(xs + t * B * 4, obs, sizeof(float) * B * 4);
-        float *out = kind == 0 ? logits + t * B * O : scratch;
-        mlp_fwd(n, K, 0, kind == 0 ? 2 : 1, 1, E, obs, E * 4, 4, act, W2b, round_z2, out);
-        uint8_t *a = actions + t * B;
-        const float *ut = u + t * B;
-        for (int64_t b = 0; b < B; b++) {
-            const float d = out[b * O + 1] - out[b * O + 0];
-            if (kind == 0)
-                a[b] = ut[b] < d;
-            else
-                a[b] = ut[b] < eps[t] ? rand_a[t * B + b] : (d > 0.0f);
-        }
-        cartpole_step(B, state, elapsed, a, params, noise + t * B * 4, ec->reset_low,
-                      ec->reset_high, ec->max_steps, ec->x_threshold, ec->theta_threshold, state,
-                      elapsed, obs, final_obs + t * B * 4, terminated + t * B, truncated + t * B,
-                      lengths + t * B);
-    }
-}
-
-/* ---------------------------------------------------------------------------------------------
- * Random numbers (bit-exact twins of symreward.rl.rng, see there). */
-static inline uint64_t mix32(uint64_t x) {
-    x ^= x >> 16;
-    x = (x * 0x7FEB352Du) & 0xFFFFFFFFu;
-    x ^= x >> 15;
-    x = (x * 0x2C1B3C6Du) & 0xFFFFFFFFu;
-    x ^= x >> 16;
-    return x;
-}
-
-/* out (K, n) int64: hash32(keys[k], counter, lane i) for i < n. */
-void hash32_fill(const int64_t *keys, int64_t K, int64_t counter, int64_t n, int64_t *out) {
-    const uint64_t c_lo = ((uint64_t)counter * 0x61C88647u) & 0xFFFFFFFFu;
-    const uint64_t c_hi = ((uint64_t)counter >> 32) & 0xFFFFFFFFu;
-    for (int64_t k = 0; k < K; k++) {
-        uint64_t base = mix32(((uint64_t)keys[k] + c_lo) & 0xFFFFFFFFu);
-        base = mix32(base ^ c_hi);
-        int64_t *o = out + k * n;
-        for (int64_t i = 0; i < n; i++) {
-            const uint64_t lane = mix32((((uint64_t)i & 0xFFFFFFFFu) * 0x297A2D39u + 0x9E37u) & 0xFFFFFFFFu);
-            o[i] = (int64_t)mix32(base ^ lane);
-        }
-    }
-}
-
-/* Fisher-Yates shuffles: row r of out (R, n) becomes a permutation of 0..n-1 drawn with the
- * 32-bit numbers bits[r, :] (for i = n-1 .. 1: swap i with bits[r, i] mod (i + 1)). */
-void permutations(const int64_t *bits, int64_t R, int64_t n, int64_t *out) {
-    for (int64_t r = 0; r < R; r++) {
-        int64_t *o = out + r * n;
-        const int64_t *b = bits + r * n;
-        for (int64_t i = 0; i < n; i++) o[i] = i;
-        for (int64_t i = n - 1; i > 0; i--) {
-            const int64_t j = (int64_t)((uint64_t)b[i] % (uint64_t)(i + 1));
-            const int64_t t = o[i];
-            o[i] = o[j];
-            o[j] = t;
-        }
-    }
 }
 
 /* ---------------------------------------------------------------------------------------------
