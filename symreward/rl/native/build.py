@@ -32,8 +32,8 @@ SOURCES = {
     _HERE / "kernels.c": ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math",
                           "-std=c99", "-fPIC"),
     _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
-    _HERE / "rollout.c": ("-O2", "-std=c99", "-fPIC"),
-    _HERE / "rng.c": ("-O2", "-std=c99", "-fPIC"),
+    _HERE / "rollout.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
+    _HERE / "rng.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
 }
 HEADERS = (_HERE / "common.h",)
 # Tried first, dropped if the compiler rejects them (the AMX code is then left out; it only runs
