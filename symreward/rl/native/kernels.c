@@ -23,6 +23,7 @@
 #define STANDARD(n) ((n)->I == 4 && (n)->H1 == 64 && (n)->H2 == 64 && (n)->O == 2)
 #define INLINE static inline __attribute__((always_inline))
 INLINE void act_row(float *h, const int64_t n, int act);
+INLINE void f2bf_row(const float *src, uint16_t *dst, const int64_t n);
 
 static inline float bf2f(uint16_t b) {
     uint32_t u = (uint32_t)b << 16;
@@ -100,6 +101,17 @@ static inline __m512 tanh16(__m512 x) {
 }
 #endif
 
+/* dst[i] = bf16(src[i]) for i < n (round to nearest even; AVX512-BF16 converts 16 at a time,
+ * treating float denormals, below 1.2e-38, as zero) */
+INLINE void f2bf_row(const float *src, uint16_t *dst, const int64_t n) {
+    int64_t i = 0;
+#if defined(__AVX512BF16__)
+    for (; i + 16 <= n; i += 16)
+        _mm256_storeu_si256((__m256i *)(dst + i), (__m256i)_mm512_cvtneps_pbh(_mm512_loadu_ps(src + i)));
+#endif
+    for (; i < n; i++) dst[i] = f2bf(src[i]);
+}
+
 /* h[i] = act(h[i]) for i < n */
 INLINE void act_row(float *h, const int64_t n, int act) {
     if (act != ACT_TANH) {
@@ -152,7 +164,7 @@ INLINE void hidden1_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t
             act_row(hr, H, act);
             if (h1b) {
                 uint16_t *hb = h1b + (j * M + m) * H;
-                for (int64_t o = 0; o < H; o++) hb[o] = f2bf(hr[o]);
+                f2bf_row(hr, hb, H);
             }
         }
     }
@@ -303,7 +315,7 @@ INLINE void head_bwd_net(int64_t M, int64_t H, int64_t O, const float *h2, const
         }
         if (dz2_bf16) {
             uint16_t *out = (uint16_t *)dz2 + m * H;
-            for (int64_t k = 0; k < H; k++) out[k] = f2bf(dz[k]);
+            f2bf_row(dz, out, H);
         } else {
             memcpy((float *)dz2 + m * H, dz, sizeof(float) * H);
         }
@@ -544,7 +556,7 @@ INLINE void write_shadows_body(const float *W, int64_t base, uint16_t *W2b, uint
                                float *W2t, uint16_t *W2v, uint16_t *W2tv, const int64_t H1,
                                const int64_t H2) {
     uint16_t wb[H1 * H2];
-    for (int64_t i = 0; i < H1 * H2; i++) wb[i] = f2bf(W[i]);
+    f2bf_row(W, wb, H1 * H2);
     if (W2b) memcpy(W2b + base, wb, sizeof wb);
     if (W2tb)
         for (int64_t o = 0; o < H2; o++)
