@@ -332,3 +332,14 @@ def test_amx_calls_refuse_minibatches_larger_than_their_workspace(lib: Kernels) 
         with pytest.raises(ValueError, match="multiple of 32"):
             fused.ppo_update(_minibatch(2, 4 * 48), a0=0, minibatches=4, coef=_kernel_coef(cfg),
                              lr=1e-4, max_norm=0.5, first_step=1)
+
+
+def test_unwritable_cache_falls_back_to_the_temp_dir(tmp_path) -> None:
+    import os
+
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the cache folder should be")
+    env = {**os.environ, "SYMREWARD_CACHE": str(blocker / "cache"), "TMPDIR": str(tmp_path)}
+    code = "from symreward.rl.native import kernels; assert kernels() is not None"
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
+    assert list((tmp_path / f"symreward-{os.getuid()}" / "native").glob("kernels-*.so"))

@@ -29,16 +29,16 @@ __all__ = ["load", "build_error", "cache_dir"]
 # flush-to-zero for the whole Python process.
 _HERE = Path(__file__).parent
 SOURCES = {
-    _HERE / "kernels.c": ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math",
-                          "-std=c99", "-fPIC"),
+    _HERE / "kernels.c": ("-O3", "-march=native", "-ffast-math", "-std=c99", "-fPIC"),
     _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
     _HERE / "rollout.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
     _HERE / "rng.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
 }
 HEADERS = (_HERE / "common.h",)
-# Tried first, dropped if the compiler rejects them (the AMX code is then left out; it only runs
+# x86 extras, tried first and dropped if the compiler rejects them (another architecture, an old
+# compiler): 512-bit vectors where the CPU has them, and the AMX intrinsics (that code only runs
 # where kernels.c's amx_enable() finds the CPU and the OS ready for it).
-OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mamx-tile", "-mamx-bf16")}
+OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")}
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -85,7 +85,15 @@ def _build(cc: str) -> Path:
     target = cache_dir() / "native" / f"kernels-{key}.so"
     if target.exists():
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(target.parent, os.W_OK):
+            raise PermissionError(target.parent)
+    except OSError:  # read-only home: a per-user folder in the temp dir instead
+        target = Path(tempfile.gettempdir()) / f"symreward-{os.getuid()}" / "native" / target.name
+        if target.exists():
+            return target
+        target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
