@@ -140,6 +140,79 @@ static inline float dot(const float *a, const float *b, int64_t n) {
     return s;
 }
 
+#if defined(__AVX512F__)
+/* 64 activations in four registers: act, then stored fp32 (and bf16 when hb is not NULL) */
+static inline void act_store64(__m512 v[4], int act, float *h, uint16_t *hb) {
+    for (int q = 0; q < 4; q++) {
+        v[q] = act == ACT_TANH ? tanh16(v[q]) : _mm512_max_ps(v[q], _mm512_setzero_ps());
+        if (h) _mm512_storeu_ps(h + 16 * q, v[q]);
+    }
+    if (hb) {
+#if defined(__AVX512BF16__)
+        for (int q = 0; q < 4; q++)
+            _mm256_storeu_si256((__m256i *)(hb + 16 * q), (__m256i)_mm512_cvtneps_pbh(v[q]));
+#else
+        float tmp[64];
+        for (int q = 0; q < 4; q++) _mm512_storeu_ps(tmp + 16 * q, v[q]);
+        for (int k = 0; k < 64; k++) hb[k] = f2bf(tmp[k]);
+#endif
+    }
+}
+
+/* The standard input layer (4 -> 64) of one net with its weights held in registers. */
+static void hidden1_std(const float *W, const float *b, const float *xb, int64_t x_row_stride,
+                        int64_t M, int act, float *h1, uint16_t *h1b) {
+    __m512 w[4][4], bias[4];
+    for (int q = 0; q < 4; q++) {
+        bias[q] = _mm512_loadu_ps(b + 16 * q);
+        for (int i = 0; i < 4; i++) w[i][q] = _mm512_loadu_ps(W + i * 64 + 16 * q);
+    }
+    for (int64_t m = 0; m < M; m++) {
+        const float *xr = xb + m * x_row_stride;
+        __m512 acc[4] = {bias[0], bias[1], bias[2], bias[3]};
+        for (int i = 0; i < 4; i++) {
+            const __m512 xv = _mm512_set1_ps(xr[i]);
+            for (int q = 0; q < 4; q++) acc[q] = _mm512_fmadd_ps(xv, w[i][q], acc[q]);
+        }
+        act_store64(acc, act, h1 + m * 64, h1b ? h1b + m * 64 : NULL);
+    }
+}
+
+/* The standard output layer (64 -> 2) of one net on z2 rows (fp32 or bf16). */
+static void head_std(const float *b2, const float *W3, const float *b3, const void *z2,
+                     int z2_bf16, int64_t M, int act, float *h2, float *out) {
+    __m512 bias[4], c0[4], c1[4];
+    float col[2][64];
+    for (int k = 0; k < 64; k++) {
+        col[0][k] = W3[2 * k];
+        col[1][k] = W3[2 * k + 1];
+    }
+    for (int q = 0; q < 4; q++) {
+        bias[q] = _mm512_loadu_ps(b2 + 16 * q);
+        c0[q] = _mm512_loadu_ps(col[0] + 16 * q);
+        c1[q] = _mm512_loadu_ps(col[1] + 16 * q);
+    }
+    for (int64_t m = 0; m < M; m++) {
+        __m512 v[4];
+        for (int q = 0; q < 4; q++) {
+            const __m512 z = z2_bf16
+                ? _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(_mm256_loadu_si256(
+                      (const __m256i *)((const uint16_t *)z2 + m * 64 + 16 * q))), 16))
+                : _mm512_loadu_ps((const float *)z2 + m * 64 + 16 * q);
+            v[q] = _mm512_add_ps(z, bias[q]);
+        }
+        act_store64(v, act, h2 ? h2 + m * 64 : NULL, NULL);
+        __m512 s0 = _mm512_mul_ps(v[0], c0[0]), s1 = _mm512_mul_ps(v[0], c1[0]);
+        for (int q = 1; q < 4; q++) {
+            s0 = _mm512_fmadd_ps(v[q], c0[q], s0);
+            s1 = _mm512_fmadd_ps(v[q], c1[q], s1);
+        }
+        out[2 * m] = b3[0] + _mm512_reduce_add_ps(s0);
+        out[2 * m + 1] = b3[1] + _mm512_reduce_add_ps(s1);
+    }
+}
+#endif
+
 /* ---------------------------------------------------------------------------------------------
  * Input layer: h1 = act(x @ W1 + b1) for nets p = net0 + j * net_step, j < nets.
  * Net j reads input block j / nets_per_in: x + block * x_block_stride, row m at m * x_row_stride.
@@ -152,6 +225,12 @@ INLINE void hidden1_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t
         const int64_t p = net0 + j * net_step;
         const float *W = n->W1 + p * I * H, *b = n->b1 + p * H;
         const float *xb = x + (j / nets_per_in) * x_block_stride;
+#if defined(__AVX512F__)
+        if (I == 4 && H == 64) {
+            hidden1_std(W, b, xb, x_row_stride, M, act, h1 + j * M * H, h1b ? h1b + j * M * H : NULL);
+            continue;
+        }
+#endif
         for (int64_t m = 0; m < M; m++) {
             const float *xr = xb + m * x_row_stride;
             float *hr = h1 + (j * M + m) * H;
@@ -189,6 +268,14 @@ INLINE void head_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t ne
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j * net_step;
         const float *b2 = n->b2 + p * H, *W3 = n->W3 + p * H * O, *b3 = n->b3 + p * O;
+#if defined(__AVX512F__)
+        if (H == 64 && O == 2) {
+            const void *z = z2_bf16 ? (const void *)((const uint16_t *)z2 + j * M * H)
+                                    : (const void *)((const float *)z2 + j * M * H);
+            head_std(b2, W3, b3, z, z2_bf16, M, act, h2 ? h2 + j * M * H : NULL, out + j * M * O);
+            continue;
+        }
+#endif
         for (int64_t k = 0; k < H; k++)
             for (int64_t o = 0; o < O; o++) w3t[o * H + k] = W3[k * O + o];
         for (int64_t m = 0; m < M; m++) {
