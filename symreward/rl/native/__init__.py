@@ -1,4 +1,5 @@
-"""Fused CPU kernels for population training (see ``kernels.c`` for what each one computes).
+"""C kernels for population training (``kernels.c``: networks, losses, Adam, AMX; ``env.c``:
+CartPole; ``rollout.c``: whole rollouts; ``rng.c``: random numbers; see each for what it computes).
 
 :func:`kernels` returns a :class:`Kernels` object whose methods take torch tensors and call the
 compiled C functions on their memory (no copies), or None where the library cannot be built.

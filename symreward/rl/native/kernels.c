@@ -1,15 +1,17 @@
-/* Fused CPU kernels for stacked two-hidden-layer MLPs (symreward.rl.native).
+/* Fused CPU kernels for stacked two-hidden-layer MLPs (symreward.rl.native, symreward.rl.fused).
  *
  * Everything here works on the flat parameter layout of symreward.rl.network.StackedMLP: six
  * segments W1 (n, I, H1), b1 (n, H1), W2 (n, H1, H2), b2 (n, H2), W3 (n, H2, O), b3 (n, O), each
- * row-major and contiguous over the n networks. The big hidden-to-hidden matmuls are left to
- * torch (oneDNN, bf16 on AMX where asked); these kernels do everything around them in one pass
- * per network: the input layer, the activations, the output layer, the losses, all backward
- * passes but the hidden-to-hidden one, per-agent gradient clipping and Adam.
+ * row-major and contiguous over the n networks. Two ways to train:
+ *  - around torch's bmm: torch does the three hidden-to-hidden matmuls of a group of agents, these
+ *    kernels everything else in one pass per network (input layer, activations, output layer,
+ *    losses, the other backward passes, per-agent clipping and Adam);
+ *  - on AMX (the "AMX path" section at the end): one call trains agent after agent, the hidden
+ *    matmuls on bf16 tiles, so each agent's data stays in cache.
  *
- * The code is plain C99 with GCC vector extensions for the inner loops, so it compiles (and
- * vectorises) for whatever CPU it is built on. bf16 values are stored as uint16_t (the upper half
- * of an IEEE float32; rounding to nearest even, as torch does).
+ * Plain C99: loops the compiler vectorises for the CPU it builds on, plus AVX-512 / AVX512-BF16 /
+ * AMX intrinsics where those are available (#if guarded, with portable fallbacks). bf16 values
+ * are stored as uint16_t (the upper half of an IEEE float32; round to nearest even, as torch).
  */
 #define _GNU_SOURCE /* syscall() */
 #include <math.h>
