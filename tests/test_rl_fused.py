@@ -29,6 +29,16 @@ pytestmark = pytest.mark.skipif(_compiler() is None, reason="no C compiler: kern
 CPU = torch.device("cpu")
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    # as the trainers run (symreward.rl.population.torch_threads): with two threads torch's own
+    # reference ops are not bitwise reproducible (seen: 2e-5 relative differences between runs)
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def lib() -> Kernels:
     k = kernels()
