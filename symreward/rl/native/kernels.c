@@ -375,9 +375,70 @@ void mlp_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64
  * Backward through the output layer of one net, given dout (M, O) = d loss / d out:
  * gW3 (H2, O) and gb3 (O) are overwritten, dz2 (M, H2) = (dout @ W3^T) * act'(h2) is written
  * (fp32 or bf16) and gb2 (H2) = sum_m dz2. */
+#if defined(__AVX512F__)
+/* head_bwd_net for H = 64, O = 2 with every accumulator in registers */
+static void head_bwd_std(int64_t M, const float *h2, const float *dout, const float *W3, int act,
+                         float *gW3, float *gb3, void *dz2, int dz2_bf16, float *gb2) {
+    __m512 w0[4], w1[4], g0[4], g1[4], gb[4];
+    float col[2][64];
+    for (int k = 0; k < 64; k++) {
+        col[0][k] = W3[2 * k];
+        col[1][k] = W3[2 * k + 1];
+    }
+    for (int q = 0; q < 4; q++) {
+        w0[q] = _mm512_loadu_ps(col[0] + 16 * q);
+        w1[q] = _mm512_loadu_ps(col[1] + 16 * q);
+        g0[q] = g1[q] = gb[q] = _mm512_setzero_ps();
+    }
+    float b0 = 0.0f, b1 = 0.0f;
+    const __m512 one = _mm512_set1_ps(1.0f), zero = _mm512_setzero_ps();
+    for (int64_t m = 0; m < M; m++) {
+        const float d0 = dout[2 * m], d1 = dout[2 * m + 1];
+        b0 += d0;
+        b1 += d1;
+        const __m512 vd0 = _mm512_set1_ps(d0), vd1 = _mm512_set1_ps(d1);
+        __m512 dz[4];
+        for (int q = 0; q < 4; q++) {
+            const __m512 h = _mm512_loadu_ps(h2 + m * 64 + 16 * q);
+            g0[q] = _mm512_fmadd_ps(vd0, h, g0[q]);
+            g1[q] = _mm512_fmadd_ps(vd1, h, g1[q]);
+            const __m512 dh = _mm512_fmadd_ps(vd1, w1[q], _mm512_mul_ps(vd0, w0[q]));
+            const __m512 da = act == ACT_TANH ? _mm512_fnmadd_ps(h, h, one)
+                                              : _mm512_mask_blend_ps(_mm512_cmp_ps_mask(h, zero, _CMP_GT_OQ), zero, one);
+            dz[q] = _mm512_mul_ps(dh, da);
+            gb[q] = _mm512_add_ps(gb[q], dz[q]);
+            if (!dz2_bf16) _mm512_storeu_ps((float *)dz2 + m * 64 + 16 * q, dz[q]);
+        }
+        if (dz2_bf16) {
+            float tmp[64];
+            for (int q = 0; q < 4; q++) _mm512_storeu_ps(tmp + 16 * q, dz[q]);
+            f2bf_row(tmp, (uint16_t *)dz2 + m * 64, 64);
+        }
+    }
+    float t0[64], t1[64];
+    for (int q = 0; q < 4; q++) {
+        _mm512_storeu_ps(t0 + 16 * q, g0[q]);
+        _mm512_storeu_ps(t1 + 16 * q, g1[q]);
+        _mm512_storeu_ps(gb2 + 16 * q, gb[q]);
+    }
+    for (int k = 0; k < 64; k++) {
+        gW3[2 * k] = t0[k];
+        gW3[2 * k + 1] = t1[k];
+    }
+    gb3[0] = b0;
+    gb3[1] = b1;
+}
+#endif
+
 INLINE void head_bwd_net(int64_t M, int64_t H, int64_t O, const float *h2, const float *dout,
                          const float *W3, int act, float *gW3, float *gb3, void *dz2, int dz2_bf16,
                          float *gb2) {
+#if defined(__AVX512F__)
+    if (H == 64 && O == 2) {
+        head_bwd_std(M, h2, dout, W3, act, gW3, gb3, dz2, dz2_bf16, gb2);
+        return;
+    }
+#endif
     float w3t[O * H], g3t[O * H], gb[H], dz[H];
     for (int64_t k = 0; k < H; k++)
         for (int64_t o = 0; o < O; o++) w3t[o * H + k] = W3[k * O + o];
@@ -563,6 +624,43 @@ void dqn_loss_bwd(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t
         dqn_loss_bwd_body(n, g, a0, K, M, batch, batch_agent_stride, gamma, h2, out, tout, act, dz2, dz2_bf16, stats, n->H2, n->O);
 }
 
+#if defined(__AVX512F__)
+/* hidden1_bwd_body for I = 4, H = 64 of one net, accumulators in registers */
+static void hidden1_bwd_std(int64_t M, const float *xb, int64_t x_row_stride, const float *h1,
+                            const void *dh1, int dh1_bf16, int act, float *gW1, float *gb1) {
+    __m512 gw[4][4], gb[4];
+    const __m512 one = _mm512_set1_ps(1.0f), zero = _mm512_setzero_ps();
+    for (int q = 0; q < 4; q++) {
+        gb[q] = zero;
+        for (int i = 0; i < 4; i++) gw[i][q] = zero;
+    }
+    for (int64_t m = 0; m < M; m++) {
+        const float *xr = xb + m * x_row_stride;
+        const __m512 x0 = _mm512_set1_ps(xr[0]), x1 = _mm512_set1_ps(xr[1]);
+        const __m512 x2 = _mm512_set1_ps(xr[2]), x3 = _mm512_set1_ps(xr[3]);
+        for (int q = 0; q < 4; q++) {
+            const __m512 h = _mm512_loadu_ps(h1 + m * 64 + 16 * q);
+            const __m512 d = dh1_bf16
+                ? _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(_mm256_loadu_si256(
+                      (const __m256i *)((const uint16_t *)dh1 + m * 64 + 16 * q))), 16))
+                : _mm512_loadu_ps((const float *)dh1 + m * 64 + 16 * q);
+            const __m512 da = act == ACT_TANH ? _mm512_fnmadd_ps(h, h, one)
+                                              : _mm512_mask_blend_ps(_mm512_cmp_ps_mask(h, zero, _CMP_GT_OQ), zero, one);
+            const __m512 dz = _mm512_mul_ps(d, da);
+            gb[q] = _mm512_add_ps(gb[q], dz);
+            gw[0][q] = _mm512_fmadd_ps(x0, dz, gw[0][q]);
+            gw[1][q] = _mm512_fmadd_ps(x1, dz, gw[1][q]);
+            gw[2][q] = _mm512_fmadd_ps(x2, dz, gw[2][q]);
+            gw[3][q] = _mm512_fmadd_ps(x3, dz, gw[3][q]);
+        }
+    }
+    for (int q = 0; q < 4; q++) {
+        _mm512_storeu_ps(gb1 + 16 * q, gb[q]);
+        for (int i = 0; i < 4; i++) _mm512_storeu_ps(gW1 + i * 64 + 16 * q, gw[i][q]);
+    }
+}
+#endif
+
 /* Backward through the input layer: dz1 = dh1 * act'(h1), gb1 = sum_m dz1, gW1 = x^T dz1, for
  * nets p = net0 + j, j < nets (input addressing as in hidden1_fwd). dh1 (nets, M, H1). */
 INLINE void hidden1_bwd_body(const mlp_t *n, const mlp_t *g, int64_t nets, int64_t net0, int64_t nets_per_in,
@@ -573,6 +671,15 @@ INLINE void hidden1_bwd_body(const mlp_t *n, const mlp_t *g, int64_t nets, int64
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j;
         const float *xb = x + (j / nets_per_in) * x_block_stride;
+#if defined(__AVX512F__)
+        if (I == 4 && H == 64) {
+            const void *d = dh1_bf16 ? (const void *)((const uint16_t *)dh1 + j * M * H)
+                                     : (const void *)((const float *)dh1 + j * M * H);
+            hidden1_bwd_std(M, xb, x_row_stride, h1 + j * M * H, d, dh1_bf16, act,
+                            g->W1 + p * I * H, g->b1 + p * H);
+            continue;
+        }
+#endif
         for (int64_t i = 0; i < I * H; i++) gw[i] = 0.0f;
         for (int64_t o = 0; o < H; o++) gb[o] = 0.0f;
         for (int64_t m = 0; m < M; m++) {
