@@ -55,8 +55,7 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
 
     def show(algo: str, row: dict) -> None:
         if not as_json:
-            click.echo(f"{algo:>4}  K={row['agents']:>4}  {row['env_steps_per_s']:>11,.0f} env-steps/s  "
-                       f"(min {row['min']:,.0f}, max {row['max']:,.0f}, {row['repeats']} runs)",
+            click.echo(f"measured {algo} K={row['agents']}: {row['env_steps_per_s']:,.0f} env-steps/s",
                        err=True)
 
     result = run_bench(agents=agents, steps=steps, repeats=repeats, algos=algos, device=device,
