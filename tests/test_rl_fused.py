@@ -353,3 +353,26 @@ def test_unwritable_cache_falls_back_to_the_temp_dir(tmp_path) -> None:
     code = "from symreward.rl.native import kernels; assert kernels() is not None"
     subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
     assert list((tmp_path / f"symreward-{os.getuid()}" / "native").glob("kernels-*.so"))
+
+
+def test_amx_training_works_in_a_forked_child(lib: Kernels) -> None:
+    # the tile permission belongs to a process: a forked child must ask again, not crash
+    _amx(lib)
+    import os
+
+    cfg = PPOConfig()
+    with torch.inference_mode():
+        fused = FusedMLPTrainer(build_ppo_net(range(2), cfg, device=CPU), nets_per_agent=2,
+                                kernels=lib, precision="bf16", batch_rows=128)
+        fused.ppo_step(_minibatch(2, 128), a0=0, coef=_kernel_coef(cfg), lr=1e-4, max_norm=0.5,
+                       step=1)
+        pid = os.fork()
+        if pid == 0:  # child: one more step, exit 0 on success
+            try:
+                fused.ppo_step(_minibatch(2, 128), a0=0, coef=_kernel_coef(cfg), lr=1e-4,
+                               max_norm=0.5, step=2)
+                os._exit(0)
+            except BaseException:
+                os._exit(3)
+        _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status

@@ -67,6 +67,11 @@ def _p(t: Tensor | None) -> int | None:
     return None if t is None else t.data_ptr()
 
 
+def _amx_ok(rc: int) -> None:
+    if rc != 0:
+        raise RuntimeError("AMX tiles are not available in this process (arch_prctl refused)")
+
+
 def _bf(t: Tensor) -> int:
     if t.dtype == torch.bfloat16:
         return 1
@@ -120,8 +125,8 @@ class Kernels:
                                                 _ptr, _ptr, _ptr]
             lib.ppo_update_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _i64, _ptr,
                                            _i64, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
-            lib.ppo_agents_step_amx.restype = lib.dqn_agents_step_amx.restype = None
-            lib.ppo_update_amx.restype = None
+            lib.ppo_agents_step_amx.restype = lib.dqn_agents_step_amx.restype = _int
+            lib.ppo_update_amx.restype = _int
 
     @staticmethod
     def _strided(x: Tensor) -> tuple[int, int, int]:
@@ -240,11 +245,12 @@ class Kernels:
         for t in (ws, stats, norms):
             _check(t, torch.float32)
         self._check_amx_outputs(ws, mb.shape[1], stats, norms, mb.shape[0], 3)
-        self.lib.ppo_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, a0, mb.shape[0], mb.shape[1],
+        rc = self.lib.ppo_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, a0, mb.shape[0], mb.shape[1],
                                      mb.data_ptr(), mb.stride(0), ctypes.byref(coef),
                                      ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
                                      W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(),
                                      norms.data_ptr())
+        _amx_ok(rc)
 
     def ppo_update_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers,
                        *, a0: int, data: Tensor, minibatches: int, coef: _PPOCoef, hyper: _Adam,
@@ -262,10 +268,11 @@ class Kernels:
         for t in (ws, stats, norms):
             _check(t, torch.float32)
         self._check_amx_outputs(ws, rows // minibatches, stats, norms, K * minibatches, 3)
-        self.lib.ppo_update_amx(params.ref, grad.ref, m.ref, v.ref, a0, K, rows // minibatches,
+        rc = self.lib.ppo_update_amx(params.ref, grad.ref, m.ref, v.ref, a0, K, rows // minibatches,
                                 minibatches, data.data_ptr(), data.stride(0), ctypes.byref(coef),
                                 ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
                                 W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(), norms.data_ptr())
+        _amx_ok(rc)
 
     def dqn_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
                             v: MLPBuffers, target: MLPBuffers, target_W2v: Tensor, *, a0: int,
@@ -280,11 +287,12 @@ class Kernels:
         for t in (ws, stats, norms):
             _check(t, torch.float32)
         self._check_amx_outputs(ws, batch.shape[1], stats, norms, batch.shape[0], 2)
-        self.lib.dqn_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, target.ref,
+        rc = self.lib.dqn_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, target.ref,
                                      target_W2v.data_ptr(), a0, batch.shape[0], batch.shape[1],
                                      batch.data_ptr(), batch.stride(0), gamma, ctypes.byref(hyper),
                                      W2b.data_ptr(), W2v.data_ptr(), W2tv.data_ptr(), ws.data_ptr(),
                                      stats.data_ptr(), norms.data_ptr())
+        _amx_ok(rc)
 
     def rollout(self, net: MLPBuffers, *, kind: int, agents: int, envs: int, steps: int, act: int,
                 W2b: Tensor | None, round_z2: bool, obs: Tensor, state: Tensor, elapsed: Tensor,

@@ -847,11 +847,17 @@ void refresh_shadows(const mlp_t *prm, int64_t net0, int64_t nets, uint16_t *W2b
 #include <unistd.h>
 
 static int amx_state = -1;
+static pid_t amx_pid = -1;
 
-/* 1 if AMX tiles can be used by this process (asks Linux for the tile data permission once). */
+/* 1 if AMX tiles can be used by this process: asks Linux for the tile data permission once per
+ * process (again after a fork, to be safe: the permission belongs to a process). */
 int amx_enable(void) {
-    if (amx_state < 0) amx_state = syscall(SYS_arch_prctl, 0x1023 /* ARCH_REQ_XCOMP_PERM */,
-                                           18 /* XFEATURE_XTILEDATA */) == 0;
+    const pid_t pid = getpid();
+    if (amx_state < 0 || pid != amx_pid) {
+        amx_state = syscall(SYS_arch_prctl, 0x1023 /* ARCH_REQ_XCOMP_PERM */,
+                            18 /* XFEATURE_XTILEDATA */) == 0;
+        amx_pid = pid;
+    }
     return amx_state;
 }
 
@@ -861,12 +867,15 @@ typedef struct {
     uint8_t rows[16];
 } tile_config_t;
 
-static void amx_begin(void) {
+/* 0 when the tiles are configured; -1 (and nothing done) where AMX is not permitted */
+static int amx_begin(void) {
+    if (!amx_enable()) return -1;
     tile_config_t c;
     memset(&c, 0, sizeof c);
     c.palette = 1;
     for (int i = 0; i < 8; i++) { c.colsb[i] = 64; c.rows[i] = 16; }
     _tile_loadconfig(&c);
+    return 0;
 }
 
 /* C (M, 64) fp32 = A (M, K) bf16 (row stride lda bytes) @ B (K, 64), B in VNNI layout (see
@@ -958,30 +967,31 @@ static void ppo_agent_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const
 
 /* PPO minibatch step of agents a0..a0+K-1 (see ppo_loss_bwd, clip_adam), agent by agent.
  * mb: agent k's rows at mb + k * mb_stride. W2b, W2v, W2tv: shadows refreshed by Adam. */
-void ppo_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+int ppo_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
                          int64_t a0, int64_t K, int64_t M, const float *mb, int64_t mb_stride,
                          const ppo_coef_t *c, const adam_t *h, uint16_t *W2b, uint16_t *W2v,
                          uint16_t *W2tv, float *ws, float *stats, float *norms) {
     float dact[M * 2], dcrit[M * 2];
     amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
-    amx_begin();
+    if (amx_begin()) return -1;
     for (int64_t k = 0; k < K; k++)
         ppo_agent_amx(P, G, M1, M2, a0 + k, M, mb + k * mb_stride, c, h, W2b, W2v, W2tv, w, dact,
                       dcrit, stats + 3 * k, norms + k);
     _tile_release();
+    return 0;
 }
 
 /* A whole PPO update phase of agents a0..a0+K-1: agent k runs its n_mb minibatches (rows
  * [i * M, (i + 1) * M) of data + k * agent_stride, Adam steps h->step + i) before agent k + 1
  * starts, so its parameters and Adam moments stay in cache for all of them (agents are
  * independent, so the order changes nothing else). stats (K, n_mb, 3), norms (K, n_mb). */
-void ppo_update_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+int ppo_update_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
                     int64_t a0, int64_t K, int64_t M, int64_t n_mb, const float *data,
                     int64_t agent_stride, const ppo_coef_t *c, const adam_t *h, uint16_t *W2b,
                     uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats, float *norms) {
     float dact[M * 2], dcrit[M * 2];
     amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
-    amx_begin();
+    if (amx_begin()) return -1;
     for (int64_t k = 0; k < K; k++)
         for (int64_t i = 0; i < n_mb; i++) {
             adam_t hi = *h;
@@ -991,18 +1001,19 @@ void ppo_update_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t
                           norms + k * n_mb + i);
         }
     _tile_release();
+    return 0;
 }
 
 /* DQN step of agents a0..a0+K-1 (see dqn_loss_bwd): the target network T (its VNNI W2 in TW2v)
  * on the next observations, then as ppo_agents_step_amx. */
-void dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
+int dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
                          const mlp_t *T, const uint16_t *TW2v, int64_t a0, int64_t K, int64_t M,
                          const float *batch, int64_t stride, float gamma, const adam_t *h,
                          uint16_t *W2b, uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats,
                          float *norms) {
     float dout[M * 2];
     amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
-    amx_begin();
+    if (amx_begin()) return -1;
     for (int64_t k = 0; k < K; k++) {
         const float *rows = batch + k * stride;
         const int64_t p = a0 + k;
@@ -1013,6 +1024,7 @@ void dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const 
         clip_adam(P, G, M1, M2, p, 1, 1, NULL, 0, h, W2b, NULL, NULL, W2v, W2tv, norms + k);
     }
     _tile_release();
+    return 0;
 }
 #else
 int amx_enable(void) { return 0; }
