@@ -245,6 +245,15 @@ def _amx(lib: Kernels) -> None:
         pytest.skip("this CPU (or kernel) has no AMX tiles")
 
 
+def _amx_ppo_trainer(lib: Kernels, cfg: PPOConfig) -> FusedMLPTrainer:
+    """Two PPO agents on the AMX path with minibatches of 128 rows (skips without AMX)."""
+    _amx(lib)
+    fused = FusedMLPTrainer(build_ppo_net(range(2), cfg, device=CPU), nets_per_agent=2,
+                            kernels=lib, precision="bf16", batch_rows=128)
+    assert fused.amx
+    return fused
+
+
 def test_amx_whole_update_equals_minibatch_by_minibatch_steps(lib: Kernels) -> None:
     # the update runs agent by agent (all minibatches of agent 0, then agent 1, ...): the same
     # arithmetic as minibatch by minibatch, so the parameters must agree bit for bit
@@ -331,11 +340,9 @@ def test_without_the_kernels_training_falls_back_to_torch(how: str, tmp_path) ->
 
 
 def test_amx_calls_refuse_minibatches_larger_than_their_workspace(lib: Kernels) -> None:
-    _amx(lib)
     cfg = PPOConfig()
     with torch.inference_mode():
-        fused = FusedMLPTrainer(build_ppo_net(range(2), cfg, device=CPU), nets_per_agent=2,
-                                kernels=lib, precision="bf16", batch_rows=128)
+        fused = _amx_ppo_trainer(lib, cfg)
         with pytest.raises(ValueError, match="workspace too small"):
             fused.ppo_step(_minibatch(2, 256), a0=0, coef=_kernel_coef(cfg), lr=1e-4,
                            max_norm=0.5, step=1)
@@ -357,13 +364,11 @@ def test_unwritable_cache_falls_back_to_the_temp_dir(tmp_path) -> None:
 
 def test_amx_training_works_in_a_forked_child(lib: Kernels) -> None:
     # the tile permission belongs to a process: a forked child must ask again, not crash
-    _amx(lib)
     import os
 
     cfg = PPOConfig()
     with torch.inference_mode():
-        fused = FusedMLPTrainer(build_ppo_net(range(2), cfg, device=CPU), nets_per_agent=2,
-                                kernels=lib, precision="bf16", batch_rows=128)
+        fused = _amx_ppo_trainer(lib, cfg)
         fused.ppo_step(_minibatch(2, 128), a0=0, coef=_kernel_coef(cfg), lr=1e-4, max_norm=0.5,
                        step=1)
         pid = os.fork()

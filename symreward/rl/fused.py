@@ -33,6 +33,7 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.provenance import cpu_has_bf16_matmul
+from symreward.rl.config import PRECISIONS
 from symreward.rl.native import ACT, Kernels, MLPBuffers, kernels
 from symreward.rl.network import StackedMLP
 
@@ -55,8 +56,8 @@ def resolve_precision(precision: str) -> Precision:
     """``"auto"`` -> ``"bf16"`` where the CPU has bf16 matrix instructions, else ``"fp32"``."""
     if precision == "auto":
         return "bf16" if cpu_has_bf16_matmul() else "fp32"
-    if precision not in ("bf16", "fp32"):
-        raise ValueError(f"precision must be 'auto', 'bf16' or 'fp32', got {precision!r}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     return precision  # type: ignore[return-value]
 
 
