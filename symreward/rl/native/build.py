@@ -2,22 +2,39 @@
 CartPole; ``rollout.c``; ``rng.c``) with the system C compiler.
 
 The library is compiled on first use with ``-O3 -march=native`` into a per-user cache
-(``$SYMREWARD_CACHE`` or ``~/.cache/symreward``), keyed by the source, the flags, the compiler
-and this CPU's feature flags, so a cache shared between machines never hands one CPU another's
-build. Compiling takes about a second. Where no compiler is found or the build fails,
-:func:`load` returns None and the trainers fall back to their torch implementation.
+(``$SYMREWARD_CACHE`` or ``~/.cache/symreward``, or ``$TMPDIR/symreward-<uid>`` where that cannot
+be created or written), keyed by the source, the flags, the compiler and this CPU's feature
+flags, so a cache shared between machines never hands one CPU another's build. Compiling takes a
+few seconds. Where no compiler is found or the build fails, :func:`load` returns None and the
+trainers fall back to their torch implementation.
+
+The key is computed from world-readable inputs, so anyone can compute the library's name: a file
+is loaded only because the cache vouches for it, never because of its name. Cache folders are
+created 0700, and a cache is used only where its folders and files belong to the current user
+and no one else can write them or a folder above them (root-owned and sticky folders such as
+``/tmp`` excepted); no symbolic link inside it is followed. Each build records the sha256 of its
+library beside it (``kernels-<key>.so.sha256``) and a cached library is loaded only if its bytes
+match, from the very file that was checked; a stale, truncated or corrupt one is rebuilt. Where
+the cache is not safe, the kernels are built into a private ``mkdtemp`` folder for this process
+instead, with one warning.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import errno
+import fcntl
 import hashlib
 import os
 import shutil
+import stat
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = ["load", "build_error", "cache_dir"]
@@ -45,10 +62,23 @@ _lib: ctypes.CDLL | None = None
 _error: str | None = None
 _tried = False
 
+_WRITABLE_BY_OTHERS = stat.S_IWGRP | stat.S_IWOTH
+_DIGEST_SUFFIX = ".sha256"  # beside kernels-<key>.so: the sha256 its build recorded
+
+
+class _Untrusted(RuntimeError):
+    """A cache folder or file that someone other than the current user could have written."""
+
 
 def cache_dir() -> Path:
+    """The configured cache root: ``$SYMREWARD_CACHE`` or ``~/.cache/symreward``."""
     root = os.environ.get("SYMREWARD_CACHE")
     return Path(root) if root else Path.home() / ".cache" / "symreward"
+
+
+def _fallback_dir() -> Path:
+    """Where the cache goes when :func:`cache_dir` cannot be created or written."""
+    return Path(tempfile.gettempdir()) / f"symreward-{os.getuid()}"
 
 
 def _cpu_flags() -> str:
@@ -76,30 +106,131 @@ def _run(cmd: list[str], cc: str) -> None:
         raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[-2000:]}")
 
 
-def _build(cc: str) -> Path:
+def _cache_key(cc: str) -> str:
+    """Hash of everything the build depends on: sources, flags, compiler version, CPU flags."""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)} {' '.join(OPTIONAL_FLAGS.get(src, ()))}"
-             for src, flags in SOURCES.items()]
+    parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)} "
+             f"{' '.join(OPTIONAL_FLAGS.get(src, ()))}" for src, flags in SOURCES.items()]
     parts += [h.read_text() for h in HEADERS]
-    key = hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
-    target = cache_dir() / "native" / f"kernels-{key}.so"
-    if target.exists():
-        return target
+    return hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
+
+
+# --- trust checks -------------------------------------------------------------------------------
+
+def _check_private(st: os.stat_result, path: Path) -> None:
+    """Raise :class:`_Untrusted` unless ``path`` (``st`` its lstat) is the current user's and
+    writable by no one else."""
+    if st.st_uid != os.geteuid():
+        raise _Untrusted(f"{path} belongs to uid {st.st_uid}, not to you (uid {os.geteuid()})")
+    if st.st_mode & _WRITABLE_BY_OTHERS:
+        raise _Untrusted(f"{path} is writable by others (mode {stat.S_IMODE(st.st_mode):o})")
+
+
+def _check_ancestors(path: Path) -> None:
+    """Whoever can write a folder above the cache can swap the cache for their own: each must
+    belong to root or the current user and be writable by no one else, unless it is sticky
+    (like /tmp: others cannot rename or remove what is ours there)."""
+    for folder in path.parents:
+        st = os.stat(folder)  # ``path`` is resolved: no links left in it
+        if st.st_uid not in (0, os.geteuid()):
+            raise _Untrusted(f"{folder} belongs to uid {st.st_uid}, not to you or root")
+        if st.st_mode & _WRITABLE_BY_OTHERS and not st.st_mode & stat.S_ISVTX:
+            raise _Untrusted(f"{folder} is writable by others (mode {stat.S_IMODE(st.st_mode):o})")
+
+
+def _private_folder(path: Path) -> None:
+    """Create ``path`` 0700 unless it exists; then it must be a real folder (not a link) of the
+    current user's that no one else can write."""
+    with contextlib.suppress(FileExistsError):
+        os.mkdir(path, 0o700)
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise _Untrusted(f"{path} is not a folder (a link or a file)")
+    _check_private(st, path)
+
+
+def _cache_folder(root: Path) -> Path:
+    """``root/native``, created and checked. Raises :class:`_Untrusted` for a folder someone else
+    could write, OSError where it cannot be created or written (a read-only home)."""
+    root = Path(os.path.abspath(root))
+    root.parent.mkdir(parents=True, exist_ok=True)
+    root = Path(os.path.realpath(root))  # a link the user set up is fine: its target is checked
+    _check_ancestors(root)
+    native = root / "native"
+    for folder in (root, native):
+        _private_folder(folder)
+    if not os.access(native, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "cannot write the kernel cache", str(native))
+    return native
+
+
+def _open_private(path: Path) -> int | None:
+    """A read-only descriptor on the regular file ``path`` after checking it is the current
+    user's and writable by no one else; None if there is no such file. Links are not followed."""
     try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if not os.access(target.parent, os.W_OK):
-            raise PermissionError(target.parent)
-    except OSError:  # read-only home: a per-user folder in the temp dir instead
-        target = Path(tempfile.gettempdir()) / f"symreward-{os.getuid()}" / "native" / target.name
-        if target.exists():
-            return target
-        target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise _Untrusted(f"{path} is a symbolic link") from None
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise _Untrusted(f"{path} is not a regular file")
+        _check_private(st, path)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _sha256_fd(fd: int) -> str:
+    """sha256 of the whole file behind ``fd`` (read from the start, position left at the end)."""
+    os.lseek(fd, 0, os.SEEK_SET)
+    with open(fd, "rb", closefd=False) as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _recorded_digest(lib: Path) -> str | None:
+    """The digest the build recorded for ``lib``; None where there is none (or not one)."""
+    fd = _open_private(lib.with_name(lib.name + _DIGEST_SUFFIX))
+    if fd is None:
+        return None
+    try:
+        text = os.read(fd, 256).decode("ascii", "replace").strip()
+    finally:
+        os.close(fd)
+    return text if len(text) == 64 and all(c in "0123456789abcdef" for c in text) else None
+
+
+def _open_verified(lib: Path) -> int | None:
+    """A descriptor on the cached ``lib`` if it passes the checks and matches its recorded
+    digest; None where it is missing, stale or damaged (a rebuild replaces it)."""
+    fd = _open_private(lib)
+    if fd is None:
+        return None
+    try:
+        recorded = _recorded_digest(lib)
+        if recorded is not None and recorded == _sha256_fd(fd):
+            return fd
+    except BaseException:
+        os.close(fd)
+        raise
     os.close(fd)
+    return None
+
+
+# --- building -----------------------------------------------------------------------------------
+
+def _compile(cc: str, folder: Path) -> Path:
+    """Compile and link the library into a new file in ``folder`` (0700); its path."""
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
+    os.close(fd)
+    objs = [f"{tmp}.{src.stem}.o" for src in SOURCES]
     try:
-        objs = []
-        for src, flags in SOURCES.items():
-            obj = f"{tmp}.{src.stem}.o"
+        for (src, flags), obj in zip(SOURCES.items(), objs):
             extra = OPTIONAL_FLAGS.get(src, ())
             try:
                 _run([cc, *flags, *extra, "-c", "-o", obj, str(src)], cc)
@@ -107,14 +238,125 @@ def _build(cc: str) -> Path:
                 if not extra:
                     raise
                 _run([cc, *flags, "-c", "-o", obj, str(src)], cc)
-            objs.append(obj)
         _run([cc, "-shared", "-o", tmp, *objs, "-lm"], cc)
-        os.replace(tmp, target)  # atomic: concurrent builders each install a complete file
+        os.chmod(tmp, 0o700)  # the linker applies the umask; the cache checks want it private
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
     finally:
-        for leftover in (tmp, *(f"{tmp}.{src.stem}.o" for src in SOURCES)):
-            if os.path.exists(leftover):
-                os.unlink(leftover)
-    return target
+        for obj in objs:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(obj)
+    return Path(tmp)
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Replace ``path`` by a 0600 file holding ``text``, whole or not at all."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with open(fd, "w", encoding="ascii") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _install(built: Path, lib: Path) -> None:
+    """Move a fresh build into the cache as ``lib``, recording its digest beside it. A kill in
+    between leaves a library without a matching digest, which the next load rebuilds."""
+    with open(built, "rb") as f:
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
+    os.replace(built, lib)  # atomic: a reader sees the old file or the new one, never half
+    _write_atomically(lib.with_name(lib.name + _DIGEST_SUFFIX), digest + "\n")
+
+
+@contextlib.contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder``'s lock file: one process builds, the others wait and
+    then find its library (without locks, as on some network file systems, each builds)."""
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    try:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _announce_build() -> None:
+    """One line on an interactive stderr; silent where stderr is a file or a pipe (tests, JSON)."""
+    if sys.stderr is not None and sys.stderr.isatty():
+        print("symreward: building CPU kernels (once)...", file=sys.stderr, flush=True)
+
+
+def _dlopen(fd: int, path: Path) -> ctypes.CDLL:
+    """Load the library open on ``fd``: through /proc the loader maps the very file that was
+    checked, not whatever ``path`` names by then."""
+    via_proc = f"/proc/self/fd/{fd}"
+    return ctypes.CDLL(via_proc if os.path.exists(via_proc) else str(path))
+
+
+def _load_cached(cc: str, folder: Path, key: str) -> ctypes.CDLL:
+    """The library from the checked cache ``folder``, built and installed there if missing or
+    damaged. Raises :class:`_Untrusted` if what is there could be someone else's."""
+    lib = folder / f"kernels-{key}.so"
+    with _locked(folder):
+        fd = _open_verified(lib)
+        if fd is None:
+            _announce_build()
+            _install(_compile(cc, folder), lib)
+            fd = _open_verified(lib)
+            if fd is None:
+                raise RuntimeError(f"the library just built at {lib} does not match its digest")
+    try:
+        return _dlopen(fd, lib)
+    finally:
+        os.close(fd)
+
+
+def _load_private(cc: str) -> ctypes.CDLL:
+    """Build the library into a fresh private folder, load it and remove the folder."""
+    folder = Path(tempfile.mkdtemp(prefix="symreward-native-"))
+    try:
+        built = _compile(cc, folder)
+        fd = _open_private(built)
+        if fd is None:
+            raise RuntimeError(f"the library just built at {built} is gone")
+        try:
+            return _dlopen(fd, built)
+        finally:
+            os.close(fd)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _usable_cache_folder() -> Path:
+    """The checked native folder of the configured cache, or of the temp-dir fallback where the
+    configured one cannot be created or written."""
+    try:
+        return _cache_folder(cache_dir())
+    except _Untrusted:
+        raise
+    except OSError:  # read-only home, a file in the way: a per-user folder in the temp dir
+        return _cache_folder(_fallback_dir())
+
+
+def _build_and_load(cc: str) -> ctypes.CDLL:
+    """The kernel library from the cache, or from a private build where the cache is unsafe."""
+    key = _cache_key(cc)
+    try:
+        return _load_cached(cc, _usable_cache_folder(), key)
+    except _Untrusted as why:
+        warnings.warn(f"symreward: not using the kernel cache: {why}; building a private copy "
+                      "for this process (make that path yours and not writable by others, or "
+                      "set SYMREWARD_CACHE to a folder only you can write)", RuntimeWarning,
+                      stacklevel=3)
+        return _load_private(cc)
 
 
 def load() -> ctypes.CDLL | None:
@@ -135,7 +377,7 @@ def load() -> ctypes.CDLL | None:
             _error = "no C compiler found (set CC)"
         else:
             try:
-                _lib = ctypes.CDLL(str(_build(cc)))
+                _lib = _build_and_load(cc)
             except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
                 _error = str(exc)
         if _lib is None:
