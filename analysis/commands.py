@@ -18,6 +18,16 @@ import click
 _DB = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
+class CommandError(click.ClickException):
+    """A store the command cannot read, or an output folder it cannot write: printed as one
+    ``Error:`` line, exit code 2."""
+
+    exit_code = 2
+
+    def __init__(self, message: str) -> None:
+        super().__init__(" ".join(message.splitlines()))  # one line, whatever the message holds
+
+
 def _open(db: Path) -> Any:
     from analysis.errors import AnalysisError
     from analysis.load import open_store
@@ -25,7 +35,29 @@ def _open(db: Path) -> Any:
     try:
         return open_store(db)
     except AnalysisError as exc:
-        raise click.BadParameter(str(exc), param_hint="'DB'") from None
+        raise CommandError(str(exc)) from None
+
+
+def _output_dir(directory: Path | None, option: str) -> None:
+    """Create an output folder before the work, so that one that cannot exist is refused early."""
+    if directory is None:
+        return
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"{option} {directory}: cannot create the folder ({exc.strerror})"
+                           ) from None
+
+
+@contextlib.contextmanager
+def _writing(option: str, directory: Path) -> Iterator[None]:
+    """Turn a failed write into the folder (disk full, read-only) into one error line."""
+    try:
+        yield
+    except OSError as exc:
+        where = exc.filename or directory
+        raise CommandError(f"{option} {directory}: cannot write {where} ({exc.strerror})"
+                           ) from None
 
 
 @contextlib.contextmanager
@@ -98,6 +130,8 @@ def analyze(
     from analysis.report import build_report, tables
 
     store = _open(db)
+    _output_dir(latex_dir, "--latex")
+    _output_dir(figures_dir, "--figures")
     with _progress_bar("generations") as progress:
         report = build_report(store, with_stats=with_stats, n_best=n_best,
                               n_clusters=n_clusters, cluster_max=cluster_max, simplify=simplify,
@@ -105,9 +139,11 @@ def analyze(
                               seed=seed, progress=progress)
     files: list[str] = []
     if latex_dir is not None:
-        files += [str(p) for p in write_latex(report, latex_dir)]
+        with _writing("--latex", latex_dir):
+            files += [str(p) for p in write_latex(report, latex_dir)]
     if figures_dir is not None:
-        files += [str(p) for p in write_figures(store, report, figures_dir, seed=seed)]
+        with _writing("--figures", figures_dir):
+            files += [str(p) for p in write_figures(store, report, figures_dir, seed=seed)]
     report["files"] = files
     if as_json:
         click.echo(json.dumps(report, indent=2, allow_nan=False))

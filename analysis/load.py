@@ -1,64 +1,119 @@
-"""Open a symreward store read-only and take one consistent snapshot of it.
+"""Open a symreward store read-only and take one consistent, validated snapshot of it.
 
 The store is the SQLite file that ``symreward.store`` writes (its schema is the contract; this
 module only reads it, with sqlite3). A search may still be writing it in WAL mode: every table is
 read inside one read transaction, so the snapshot is consistent (e.g. no evaluation row whose run
-row is missing), whatever the writer does meanwhile. Nothing is ever written to the store.
+row is missing), whatever the writer does meanwhile. Nothing is ever written to the store: it is
+opened with ``mode=ro``, and with ``immutable=1`` where its folder is read-only (an archive on
+read-only media), so that SQLite needs no ``-shm`` or ``-wal`` file beside it.
+
+A store is data from outside, so every column read is checked against :data:`COLUMN_KINDS` before
+any analysis sees it: a crafted or damaged value is refused with an :class:`AnalysisError` that
+names the table, the row, the column and what was expected.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import pandas as pd
+from pandas.api.types import infer_dtype
 
 from analysis.errors import AnalysisError
 
 APP = "symreward"
 SUPPORTED_SCHEMA_VERSIONS = ("1",)
 
+#: What each column the analysis reads must hold, per table. Scalars: ``int``, ``real`` (a finite
+#: number below REAL_LIMIT in magnitude) and ``text``, with a trailing ``?`` where NULL is
+#: allowed. JSON text: ``ids`` (a list of 64-bit integers, decoded to a list), ``steps`` (the
+#: same, decoded to an int64 array), ``object`` (any JSON object) and ``scores`` (an object of
+#: numbers as ``real``).
+COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
+    "runs": MappingProxyType({
+        "run_id": "int", "kind": "text", "group_label": "text", "algo": "text", "env": "text",
+        "seed": "int", "config_json": "object", "status": "text", "created_at": "text",
+        "finished_at": "text?",
+    }),
+    "evaluations": MappingProxyType({
+        "eval_id": "int", "run_id": "int", "generation": "int", "idx": "int",
+        "parent_ids": "ids", "operator": "text", "expr": "text", "canonical_key": "text",
+        "size": "int", "depth": "int", "train_seed": "int", "components_json": "scores",
+        "fitness": "real", "wall_time_s": "real", "trained": "int", "reused_from": "int?",
+    }),
+    "generations": MappingProxyType({
+        "run_id": "int", "generation": "int", "members_json": "ids", "stats_json": "object",
+    }),
+    "trainings": MappingProxyType({
+        "training_id": "int", "run_id": "int", "algo": "text", "env": "text", "shaping": "text",
+        "seed": "int", "total_steps": "int", "episode_end_steps_json": "steps",
+        "episode_lengths_json": "steps", "steps_to_threshold": "int?",
+        "final_mean_length": "real",
+    }),
+})
+
 #: Columns the analysis reads, per table. A store lacking any of them is not one we can read.
 REQUIRED_COLUMNS: Mapping[str, tuple[str, ...]] = MappingProxyType(
-    {
-        "meta": ("key", "value"),
-        "runs": ("run_id", "kind", "group_label", "algo", "env", "seed", "config_json", "status",
-                 "created_at", "finished_at"),
-        "evaluations": (
-            "eval_id", "run_id", "generation", "idx", "parent_ids", "operator", "expr",
-            "canonical_key", "size", "depth", "train_seed", "components_json", "fitness",
-            "wall_time_s", "trained", "reused_from",
-        ),
-        "generations": ("run_id", "generation", "members_json", "stats_json"),
-        "trainings": (
-            "training_id", "run_id", "algo", "env", "shaping", "seed", "total_steps",
-            "episode_end_steps_json", "episode_lengths_json", "steps_to_threshold",
-            "final_mean_length",
-        ),
-    }
+    {"meta": ("key", "value"), **{t: tuple(kinds) for t, kinds in COLUMN_KINDS.items()}}
 )
+
+#: The columns that name a row in error messages, per table.
+ROW_KEYS: Mapping[str, tuple[str, ...]] = MappingProxyType({
+    "runs": ("run_id",), "evaluations": ("eval_id",), "generations": ("run_id", "generation"),
+    "trainings": ("training_id",),
+})
+
+#: Where a decoded JSON column goes (the text column is kept as read).
+DECODED_AS: Mapping[str, str] = MappingProxyType({
+    "config_json": "config", "parent_ids": "parents", "components_json": "components",
+    "members_json": "members", "stats_json": "stats",
+    "episode_end_steps_json": "episode_end_steps", "episode_lengths_json": "episode_lengths",
+})
+
+#: The largest magnitude a stored number may have: far above any fitness or episode length, and
+#: far enough below float64's overflow that sums, spreads and plot margins stay finite.
+REAL_LIMIT = 1e300
+
+_EXPECTED = MappingProxyType({
+    "int": "an integer", "int?": "an integer or NULL",
+    "real": f"a finite number (|x| < {REAL_LIMIT:g})", "text": "text", "text?": "text or NULL",
+    "ids": "a JSON list of 64-bit integers", "steps": "a JSON list of 64-bit integers",
+    "object": "a JSON object", "scores": f"a JSON object of finite numbers (|x| < {REAL_LIMIT:g})",
+})
+
+# JSON's own whitespace, and integers of at most 19 digits (those of 19 are checked for int64)
+_WS = "[ \t\n\r]*"
+_INT = "-?(?:0|[1-9][0-9]{0,18})"
+_INT_LIST = f"{_WS}\\[{_WS}(?:{_INT}(?:{_WS},{_WS}{_INT})*)?{_WS}\\]{_WS}"
+_INT64 = (-(2**63), 2**63 - 1)
 
 
 @dataclass(frozen=True)
 class Store:
     """One consistent snapshot of a store, as pandas frames: one row per table row, the columns
-    in REQUIRED_COLUMNS (curves, returns and metrics are not read).
+    in REQUIRED_COLUMNS (curves, returns and metrics are not read), each checked against
+    COLUMN_KINDS.
 
     Attributes:
         path: the file read.
         meta: the ``meta`` table as a mapping.
-        runs: ``runs`` rows, ordered by run_id.
+        runs: ``runs`` rows, ordered by run_id, plus ``config`` (dict).
         evaluations: ``evaluations`` rows ordered by eval_id, plus ``group_label`` (from the run),
             ``parents`` (list of eval_id) and ``components`` (dict of fitness components).
         generations: ``generations`` rows, plus ``members`` (list of eval_id) and ``stats`` (dict).
         trainings: ``trainings`` rows, plus ``group_label``, ``episode_end_steps`` and
-            ``episode_lengths`` (1-D int64 arrays of shape (n_episodes,)).
+            ``episode_lengths`` (1-D int64 arrays of shape (n_episodes,)) and ``eval`` (the
+            periodic greedy evaluations, :class:`analysis.curves.EvalPoints`, or None: not
+            recorded, e.g. in a store made before they were).
     """
 
     path: Path
@@ -75,7 +130,7 @@ class Store:
 
 
 def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
-    """Read the whole store at ``path`` in one read-only transaction.
+    """Read the whole store at ``path`` in one read-only transaction, and validate it.
 
     Args:
         path: the SQLite file.
@@ -83,14 +138,15 @@ def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
 
     Raises:
         AnalysisError: the file is missing, not an SQLite database, not a symreward store, of an
-            unsupported schema version, corrupt, or holds malformed JSON.
+            unsupported schema version, corrupt, unreadable where it lies, or holds a value its
+            column cannot hold (COLUMN_KINDS).
     """
     path = Path(path)
     if not path.exists():
         raise AnalysisError(f"{path}: no such file")
     if not path.is_file():
         raise AnalysisError(f"{path}: not a file (expected a symreward store, an SQLite file)")
-    uri = path.resolve().as_uri() + "?mode=ro"
+    uri = read_only_uri(path)
     try:
         conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
     except sqlite3.Error as exc:
@@ -101,6 +157,36 @@ def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
         raise AnalysisError(_describe_sqlite_error(path, exc)) from None
     finally:
         conn.close()
+
+
+def read_only_uri(path: Path) -> str:
+    """The SQLite URI that reads ``path`` without writing anything.
+
+    ``mode=ro`` normally. A WAL database also needs its ``-shm`` (and ``-wal``) file, which SQLite
+    creates beside it; in a folder nobody may write to (read-only media, an immutable folder) that
+    fails with "unable to open database file", so there the store is opened ``immutable=1``: no
+    locks and no side files, which is safe because no writer can change a store there either.
+    Immutable mode ignores a ``-wal`` file, so one that holds changes must be read through its
+    ``-shm`` file, or the store is refused rather than read without them.
+
+    Raises:
+        AnalysisError: the folder is read-only and a non-empty ``-wal`` lies beside the store
+            without its ``-shm``.
+    """
+    real = path.resolve()
+    uri = real.as_uri() + "?mode=ro"
+    if os.access(real.parent, os.W_OK):
+        return uri
+    wal, shm = Path(f"{real}-wal"), Path(f"{real}-shm")
+    if not (wal.is_file() and wal.stat().st_size > 0):
+        return uri + "&immutable=1"
+    if shm.is_file():
+        return uri  # SQLite reads an existing -wal through an existing -shm, read-only
+    raise AnalysisError(
+        f"{path}: its write-ahead log {wal.name} holds changes, and SQLite cannot read them in a "
+        f"read-only folder without {shm.name}; copy {path.name} with {wal.name} to a writable "
+        f"folder and analyse the copy"
+    )
 
 
 def _describe_sqlite_error(path: Path, exc: sqlite3.Error) -> str:
@@ -152,12 +238,18 @@ def _read_snapshot(conn: sqlite3.Connection, path: Path, *, check_integrity: boo
         evaluations = _frame(conn, _select("evaluations", "eval_id"))
         generations = _frame(conn, _select("generations", "run_id, generation"))
         trainings = _frame(conn, _select("trainings", "training_id"))
+        eval_texts = _optional_column(conn, tables, "trainings", "eval_json", "training_id")
     finally:
         conn.execute("COMMIT")
-    groups = dict(zip(runs["run_id"].astype(int), runs["group_label"].astype(str), strict=True))
-    evaluations = _parse_evaluations(evaluations, groups, path)
-    generations = _parse_generations(generations, path)
-    trainings = _parse_trainings(trainings, groups, path)
+    runs = _validated(runs, "runs", path)
+    groups = pd.Series(runs["group_label"].to_numpy(), index=runs["run_id"].to_numpy())
+    evaluations = _validated(evaluations, "evaluations", path)
+    evaluations["group_label"] = _group_column(evaluations, groups, "evaluations", path)
+    generations = _validated(generations, "generations", path)
+    trainings = _validated(trainings, "trainings", path)
+    _check_episodes(trainings, path)
+    trainings["group_label"] = _group_column(trainings, groups, "trainings", path)
+    trainings["eval"] = _eval_curves(eval_texts, trainings, path)
     return Store(
         path=path,
         meta=MappingProxyType(meta),
@@ -166,6 +258,31 @@ def _read_snapshot(conn: sqlite3.Connection, path: Path, *, check_integrity: boo
         generations=generations,
         trainings=trainings,
     )
+
+
+def _optional_column(conn: sqlite3.Connection, tables: Mapping[str, tuple[str, ...]], table: str,
+                     column: str, order: str) -> list[Any] | None:
+    """A column added to the schema later (``symreward.store`` adds it on open), in ``order``;
+    None where this store predates it."""
+    if column not in tables.get(table, ()):
+        return None
+    return [row[0] for row in conn.execute(f"SELECT {column} FROM {table} ORDER BY {order}")]
+
+
+def _eval_curves(texts: list[Any] | None, trainings: pd.DataFrame, path: Path) -> list[Any]:
+    """``trainings.eval_json`` decoded (analysis.curves.EvalPoints, None where NULL or absent)."""
+    from analysis.curves import parse_eval_curve
+
+    if texts is None:
+        return [None] * len(trainings)
+    out = []
+    for i, text in enumerate(texts):
+        try:
+            out.append(None if text is None else parse_eval_curve(text))
+        except ValueError as exc:
+            raise AnalysisError(f"{path}: trainings.eval_json of row "
+                                f"{_row(trainings, 'trainings', i)} {exc}") from None
+    return out
 
 
 def _select(table: str, order: str) -> str:
@@ -183,62 +300,177 @@ def _frame(conn: sqlite3.Connection, sql: str) -> pd.DataFrame:
     return pd.DataFrame.from_records(cur.fetchall(), columns=columns)
 
 
-def _json_column(frame: pd.DataFrame, column: str, table: str, keys: tuple[str, ...],
-                 path: Path) -> list[Any]:
-    """Decode one JSON column; a malformed value names its row by ``keys``."""
-    values = []
-    for i, text in enumerate(frame[column]):
-        try:
-            values.append(json.loads(text))
-        except (TypeError, ValueError):
-            row = ", ".join(f"{k}={frame[k].iloc[i]}" for k in keys)
-            raise AnalysisError(
-                f"{path}: malformed JSON in {table}.{column} of row {row}") from None
+# ------------------------------------------------------------------------------- validation
+def _validated(frame: pd.DataFrame, table: str, path: Path) -> pd.DataFrame:
+    """A copy of one table's frame with every column checked against COLUMN_KINDS: non-NULL
+    integers as int64, numbers as float64, JSON columns decoded into their DECODED_AS column.
+
+    Raises:
+        AnalysisError: the first row (in the table's order) whose value its column cannot hold.
+    """
+    out = frame.copy()
+    for column, kind in COLUMN_KINDS[table].items():
+        if kind in _SCALAR_CHECKS:
+            _refuse_first(_SCALAR_CHECKS[kind](frame[column]), frame, table, column, kind, path)
+            if kind in _SCALAR_DTYPES:
+                out[column] = frame[column].astype(_SCALAR_DTYPES[kind])
+        else:
+            out[DECODED_AS[column]] = _decode_json(frame, table, column, kind, path)
+    twice = out.duplicated(list(ROW_KEYS[table])).to_numpy()
+    if twice.any():
+        row = _row(out, table, int(np.flatnonzero(twice)[0]))
+        raise AnalysisError(f"{path}: {table} holds two rows with {row}; expected one")
+    return out
+
+
+def _bad_int(values: pd.Series, *, nullable: bool) -> np.ndarray:
+    """Rows that do not hold an integer (or NULL, when ``nullable``)."""
+    kind = values.dtype.kind
+    if kind in "iu":
+        return np.zeros(len(values), dtype=bool)
+    if kind == "f":  # integers mixed with NULLs, or REAL values
+        a = values.to_numpy(dtype=float)
+        with np.errstate(invalid="ignore"):
+            whole = np.isfinite(a) & (a == np.round(a)) & (np.abs(a) < 2.0**63)
+        return ~(whole | np.isnan(a)) if nullable else ~whole
+    return np.array([not (type(v) is int or (nullable and _is_null(v))) for v in values],
+                    dtype=bool)
+
+
+def _bad_real(values: pd.Series) -> np.ndarray:
+    """Rows that do not hold a finite number (NaN can only be a NULL here: SQLite stores no NaN)."""
+    kind = values.dtype.kind
+    if kind in "iu":
+        return np.zeros(len(values), dtype=bool)
+    if kind == "f":
+        return ~(np.abs(values.to_numpy(dtype=float)) < REAL_LIMIT)  # NaN compares False
+    return np.array([not _finite_number(v) for v in values], dtype=bool)
+
+
+def _bad_text(values: pd.Series, *, nullable: bool) -> np.ndarray:
+    """Rows that do not hold text (or NULL, when ``nullable``)."""
+    if infer_dtype(values, skipna=True) in ("string", "empty"):
+        return np.zeros(len(values), dtype=bool) if nullable else values.isna().to_numpy()
+    return np.array([not (isinstance(v, str) or (nullable and _is_null(v))) for v in values],
+                    dtype=bool)
+
+
+_SCALAR_CHECKS: Mapping[str, Callable[[pd.Series], np.ndarray]] = MappingProxyType({
+    "int": lambda v: _bad_int(v, nullable=False),
+    "int?": lambda v: _bad_int(v, nullable=True),
+    "real": _bad_real,
+    "text": lambda v: _bad_text(v, nullable=False),
+    "text?": lambda v: _bad_text(v, nullable=True),
+})
+_SCALAR_DTYPES = MappingProxyType({"int": np.int64, "real": float})
+
+
+def _decode_json(frame: pd.DataFrame, table: str, column: str, kind: str, path: Path) -> list[Any]:
+    """One JSON column decoded per row, after checking that each row holds a ``kind`` value."""
+    texts = frame[column]
+    if kind in ("ids", "steps"):
+        # one vectorised regex fixes the shape, so decoding can neither fail nor nest
+        _refuse_first(~_full_matches(texts, _INT_LIST), frame, table, column, kind, path)
+        lists = [json.loads(t) for t in texts]
+        long = texts.str.contains("[0-9]{19}", regex=True).to_numpy(dtype=bool)
+        beyond = np.array([long[i] and not all(_INT64[0] <= x <= _INT64[1] for x in v)
+                           for i, v in enumerate(lists)], dtype=bool)
+        _refuse_first(beyond, frame, table, column, kind, path)
+        return lists if kind == "ids" else [np.asarray(v, dtype=np.int64) for v in lists]
+    values = [_loads(t) for t in texts]
+    numbers = kind == "scores"
+    bad = np.array([not (isinstance(v, dict) and (not numbers or
+                                                  all(map(_finite_number, v.values()))))
+                    for v in values], dtype=bool)
+    _refuse_first(bad, frame, table, column, kind, path)
     return values
 
 
+def _full_matches(texts: pd.Series, pattern: str) -> np.ndarray:
+    """Rows whose value is text that matches ``pattern`` in full (any other value: False)."""
+    if len(texts) == 0:
+        return np.zeros(0, dtype=bool)
+    if infer_dtype(texts, skipna=False) != "string":
+        texts = texts.map(lambda v: v if isinstance(v, str) else "").astype(str)
+    return texts.str.fullmatch(pattern).eq(True).to_numpy(dtype=bool)
+
+
+_MALFORMED = object()
+
+
+def _loads(text: Any) -> Any:
+    """Decoded JSON text, or _MALFORMED (not text, not JSON, or nested too deeply to decode)."""
+    if not isinstance(text, str):
+        return _MALFORMED
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError):
+        return _MALFORMED
+
+
+def _finite_number(value: Any) -> bool:
+    """An int or float (not a bool) below REAL_LIMIT in magnitude."""
+    return type(value) in (int, float) and abs(value) < REAL_LIMIT
+
+
+def _is_null(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def _refuse_first(bad: np.ndarray, frame: pd.DataFrame, table: str, column: str, kind: str,
+                  path: Path) -> None:
+    """Raise for the first ``bad`` row: its table, key, column, value and what was expected."""
+    if not bad.any():
+        return
+    i = int(np.flatnonzero(bad)[0])
+    value = frame[column].iloc[i]
+    where = f"{table}.{column} of row {_row(frame, table, i)}"
+    expected = _EXPECTED[kind]
+    if kind in ("ids", "steps", "object", "scores") and _loads(value) is _MALFORMED:
+        raise AnalysisError(f"{path}: malformed JSON in {where} ({_show(value)}); "
+                            f"expected {expected}")
+    raise AnalysisError(f"{path}: {where} is {_show(value)}; expected {expected}")
+
+
+def _row(frame: pd.DataFrame, table: str, i: int) -> str:
+    return ", ".join(f"{k}={_show(frame[k].iloc[i], quote=False)}" for k in ROW_KEYS[table])
+
+
+def _show(value: Any, *, quote: bool = True, limit: int = 60) -> str:
+    """A short one-line rendering of a stored value for an error message."""
+    if _is_null(value):
+        return "NULL"
+    if isinstance(value, bytes):
+        return f"a {len(value)}-byte blob"
+    if isinstance(value, (np.integer, np.floating)):
+        value = value.item()
+    text = repr(value) if quote or not isinstance(value, (int, float)) else str(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _group_column(
-    frame: pd.DataFrame, groups: Mapping[int, str], table: str, path: Path
-) -> list[str]:
-    labels = []
-    for run_id in frame["run_id"]:
-        if int(run_id) not in groups:
-            raise AnalysisError(f"{path}: {table} refers to run {run_id}, which is not in 'runs'")
-        labels.append(groups[int(run_id)])
-    return labels
+    frame: pd.DataFrame, groups: pd.Series, table: str, path: Path
+) -> np.ndarray:
+    """The group label of each row's run (``groups``: run_id -> label)."""
+    labels = frame["run_id"].map(groups)
+    orphans = labels.isna().to_numpy()
+    if orphans.any():
+        run_id = frame["run_id"].iloc[int(np.flatnonzero(orphans)[0])]
+        raise AnalysisError(f"{path}: {table} refers to run {run_id}, which is not in 'runs'")
+    return labels.to_numpy(dtype=object)
 
 
-def _parse_evaluations(frame: pd.DataFrame, groups: Mapping[int, str], path: Path) -> pd.DataFrame:
-    frame = frame.copy()
-    frame["group_label"] = _group_column(frame, groups, "evaluations", path)
-    parents = _json_column(frame, "parent_ids", "evaluations", ("eval_id",), path)
-    frame["parents"] = [[int(p) for p in v] for v in parents]
-    frame["components"] = _json_column(frame, "components_json", "evaluations", ("eval_id",), path)
-    frame["fitness"] = frame["fitness"].astype(float)
-    for column in ("eval_id", "run_id", "generation", "idx", "size", "depth"):
-        frame[column] = frame[column].astype(np.int64)
-    return frame
-
-
-def _parse_generations(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
-    frame = frame.copy()
-    keys = ("run_id", "generation")
-    members = _json_column(frame, "members_json", "generations", keys, path)
-    frame["members"] = [[int(m) for m in v] for v in members]
-    frame["stats"] = _json_column(frame, "stats_json", "generations", keys, path)
-    for column in ("run_id", "generation"):
-        frame[column] = frame[column].astype(np.int64)
-    return frame
-
-
-def _parse_trainings(frame: pd.DataFrame, groups: Mapping[int, str], path: Path) -> pd.DataFrame:
-    frame = frame.copy()
-    frame["group_label"] = _group_column(frame, groups, "trainings", path)
-    for column in ("episode_end_steps", "episode_lengths"):
-        frame[column] = [
-            np.asarray(v, dtype=np.int64)
-            for v in _json_column(frame, f"{column}_json", "trainings", ("training_id",), path)
-        ]
-    frame["total_steps"] = frame["total_steps"].astype(np.int64)
-    frame["final_mean_length"] = frame["final_mean_length"].astype(float)
-    return frame
+def _check_episodes(trainings: pd.DataFrame, path: Path) -> None:
+    """Each training has one length per episode end, and its end steps never decrease."""
+    pairs = zip(trainings["episode_end_steps"], trainings["episode_lengths"], strict=True)
+    for i, (ends, lengths) in enumerate(pairs):
+        if ends.shape != lengths.shape:
+            raise AnalysisError(
+                f"{path}: trainings.episode_lengths_json of row "
+                f"{_row(trainings, 'trainings', i)} holds {lengths.size} episodes but "
+                f"episode_end_steps_json holds {ends.size}; expected one length per episode end")
+        if ends.size > 1 and bool(np.any(np.diff(ends) < 0)):
+            raise AnalysisError(
+                f"{path}: trainings.episode_end_steps_json of row "
+                f"{_row(trainings, 'trainings', i)} decreases; expected "
+                f"the env step at which each episode ended, in order")
