@@ -1,11 +1,62 @@
-"""Learning curves of trainings (unshaped episode lengths), their area and their CI bands."""
+"""Learning curves of trainings (unshaped episode lengths), their area and their CI bands, and
+the periodic greedy evaluation curves stored beside them (``trainings.eval_json``)."""
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class EvalPoints:
+    """One training's periodic greedy evaluations: steps (n,) int64 and the unshaped length of
+    every evaluation episode, lengths (n, episodes) int64."""
+
+    steps: np.ndarray
+    lengths: np.ndarray
+
+    @property
+    def mean_lengths(self) -> np.ndarray:
+        """(n,) mean episode length per evaluation."""
+        return self.lengths.mean(axis=1) if self.lengths.size else np.zeros(self.steps.size)
+
+
+def parse_eval_curve(text: str) -> EvalPoints:
+    """Decode and check one ``trainings.eval_json`` value (``symreward.rl.results.EvalCurve.
+    to_json``): ``steps`` a non-decreasing list of integers >= 0, ``lengths`` one equally long
+    list of integers >= 0 per step. The stored means are not trusted; they are recomputed.
+
+    Raises:
+        ValueError: anything else, saying what was expected.
+    """
+    try:
+        data = json.loads(text)
+    except (TypeError, ValueError, RecursionError):
+        raise ValueError("is not JSON; expected an evaluation curve object") from None
+    if not isinstance(data, dict):
+        raise ValueError("is not a JSON object; expected an evaluation curve")
+    steps, lengths = data.get("steps"), data.get("lengths")
+    if not (isinstance(steps, list) and all(_whole(v) for v in steps)):
+        raise ValueError("has no 'steps' list of integers >= 0")
+    if not (isinstance(lengths, list) and len(lengths) == len(steps)
+            and all(isinstance(row, list) for row in lengths)
+            and len({len(row) for row in lengths}) <= 1
+            and all(_whole(v) for row in lengths for v in row)):
+        raise ValueError("has no 'lengths' list (one equally long list of integers >= 0 per step)")
+    s = np.asarray(steps, dtype=np.int64)
+    if np.any(np.diff(s) < 0):
+        raise ValueError("has 'steps' that decrease")
+    width = len(lengths[0]) if lengths else 0
+    return EvalPoints(steps=s, lengths=np.asarray(lengths, dtype=np.int64).reshape(s.size, width))
+
+
+def _whole(value: object) -> bool:
+    """A JSON integer in [0, 2**62) (so int64 holds it)."""
+    return type(value) is int and 0 <= value < 2**62
 
 
 def step_grid(total_steps: int, *, points: int = 200) -> np.ndarray:
@@ -35,6 +86,14 @@ def trailing_mean_curve(
     with np.errstate(invalid="ignore", divide="ignore"):
         out = (csum[done] - csum[start]) / count
     return np.where(count > 0, out, np.nan)
+
+
+def eval_step_curve(points: EvalPoints, *, grid: np.ndarray) -> np.ndarray:
+    """The latest evaluation's mean greedy episode length at each grid step (m,) float64; NaN
+    before the first evaluation."""
+    done = np.searchsorted(points.steps, grid, side="right")  # evaluations run by each step
+    means = np.concatenate([[np.nan], points.mean_lengths.astype(float)])
+    return means[done]
 
 
 def normalized_auc(curve: np.ndarray, *, max_value: float = 500.0) -> float:

@@ -88,6 +88,95 @@ def learning_curves(
     return _save(fig, path)
 
 
+def speedups(
+    rows: Sequence[Mapping[str, Any]], path: str | Path, *, title: str = "",
+) -> Path:
+    """Speedups of new over base per convergence metric, each with its 95% CI and the largest
+    speedup the metric can show (its floor's limit, a red bar): where the two meet, the metric
+    cannot tell a larger speedup apart.
+
+    Args:
+        rows: one per (pair, metric): ``label`` (e.g. "evolved / none"), ``metric``,
+            ``estimate``, ``low``, ``high`` (None/NaN: unknown), ``limit`` (None: unknown) and
+            ``text`` (the table's text, written at the right: "at least 2.1", "n/a", ...).
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(rows) + 1.4))
+    y = np.arange(len(rows))[::-1]
+    for yi, r in zip(y, rows, strict=True):
+        est = _finite(r.get("estimate"))
+        if est is not None:
+            low, high = _finite(r.get("low")), _finite(r.get("high"))
+            err = None if low is None or high is None else [[est - low], [high - est]]
+            ax.errorbar(est, yi, xerr=err, fmt="o", color="tab:blue", capsize=3)
+        limit = _finite(r.get("limit"))
+        if limit is not None:
+            ax.plot([limit], [yi], marker="|", markersize=16, color="tab:red")
+        ax.annotate(str(r.get("text", "")), (1.01, yi), xycoords=("axes fraction", "data"),
+                    va="center", fontsize="small")
+    ax.axvline(1.0, color="grey", linestyle="--", linewidth=0.8)
+    ax.set_yticks(y, [f"{r['label']} ({r['metric']})" for r in rows], fontsize="small")
+    ax.set_ylim(-0.6, len(rows) - 0.4)
+    ax.set_xscale("log")
+    ax.set_xlabel("speedup: ratio of KM medians of steps to threshold (red |: the largest the "
+                  "metric can show)", fontsize="small")
+    ax.set_title(title)
+    ax.grid(axis="x", alpha=0.3)
+    return _save(fig, path)
+
+
+def validity_scatter(
+    panels: Sequence[Mapping[str, Any]], path: str | Path, *, title: str = "",
+    xlabel: str = "fitness", ylabel: str = "final KM median steps to threshold",
+    reference: float | None = None,
+) -> Path:
+    """A score (fitness) against a final result, one panel per fitness setting (experiment V).
+
+    Args:
+        panels: one per setting: ``title`` (e.g. "final, 25,600 steps: rho = 0.52"), ``x``
+            (n,) scores, ``y`` (n,) final KM median steps (the budget where ``censored``),
+            ``censored`` (n,) bool: median not reached, drawn hollow at the budget.
+        reference: the unshaped reference's KM median (a dashed line), None: none.
+    """
+    plt = _pyplot()
+    cols = min(2, max(1, len(panels)))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 4.0 * rows), squeeze=False)
+    for ax, panel in zip(axes.ravel(), panels):
+        x = np.asarray(panel["x"], dtype=float)
+        y = np.asarray(panel["y"], dtype=float)
+        cens = np.asarray(panel["censored"], dtype=bool)
+        if (~cens).any():
+            ax.scatter(x[~cens], y[~cens], s=18, color="tab:blue", label="median reached")
+        if cens.any():
+            ax.scatter(x[cens], y[cens], s=24, facecolors="none", edgecolors="tab:red",
+                       marker="^", label="not reached (> budget)")
+        if reference is not None:
+            ax.axhline(reference, color="grey", linestyle="--", linewidth=0.8,
+                       label="no shaping")
+        if x.size > 1 and np.ptp(x) > 0:
+            q1, q3 = np.percentile(x, [25, 75])
+            if np.ptp(x) > 50 * max(q3 - q1, 1e-12):  # penalised trees far below the rest
+                thresh = max(abs(q1), abs(q3), 1.0)
+                ax.set_xscale("symlog", linthresh=thresh)
+                # symlog's automatic limits run decades past the data
+                ax.set_xlim(x.min() - 0.3 * abs(x.min()) - 0.2 * thresh,
+                            x.max() + 0.3 * abs(x.max()) + 0.2 * thresh)
+        ax.set_title(str(panel.get("title", "")), fontsize="small")
+        ax.set_xlabel(xlabel, fontsize="small")
+        ax.set_ylabel(ylabel, fontsize="small")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_axis_off()
+    fig.suptitle(title, fontsize="medium")
+    return _save(fig, path)
+
+
+def _finite(value: Any) -> float | None:
+    return float(value) if value is not None and np.isfinite(float(value)) else None
+
+
 def over_generations(
     table: pd.DataFrame, columns: Sequence[str], path: str | Path, *, title: str = ""
 ) -> Path:

@@ -10,8 +10,13 @@ holds every number a table shows. Sections:
 - ``diversity``: one record per (run, generation); ``diversity_by_group``: the mean over the
   runs of each group per generation;
 - ``evolution``: best-of-run fitness per group, a summary per group, comparisons per family;
-- ``training``: convergence, final performance and learning-curve area per group, comparisons
-  per family;
+- ``validity``: experiment V's Spearman correlations between fitness settings and final
+  results, per candidate points and the unshaped reference (:mod:`analysis.validity`);
+- ``training``: convergence, final performance and learning-curve area per group
+  (``summary``: under the trailing-100 metric), ``convergence``: per group and convergence
+  metric (trailing-100, trailing-10, eval; :mod:`symreward.convergence`) with the metric's
+  floor, comparisons per family, and ``convergence_comparisons``: per family, metric and pair,
+  the log-rank test and speedups with the largest speedup the metric can show;
 - ``warnings``: sections that could not be computed, and why.
 
 Groups come from ``runs.group_label``. A *family* is the set of groups whose labels agree up to
@@ -30,9 +35,14 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pandas as pd
 
-from analysis import clustering, curves, diversity, expressions, stats
+from analysis import clustering, controls, curves, diversity, expressions, stats, validity
 from analysis.errors import AnalysisError
 from analysis.load import Store
+from symreward import convergence as conv
+from symreward.convergence import SHORT_WINDOW, WINDOW, window_floor, window_metric
+
+#: The convergence metrics' names (see symreward.convergence).
+TRAILING, SHORT, EVAL = window_metric(WINDOW), window_metric(SHORT_WINDOW), "eval"
 
 #: Last components of group labels that name an unshaped baseline (the speedup's denominator).
 BASELINE_NAMES = ("none", "baseline", "unshaped", "noshaping")
@@ -59,7 +69,8 @@ def is_baseline(label: str) -> bool:
 
 
 def to_jsonable(value: Any) -> Any:
-    """Plain JSON types: numpy scalars/arrays unwrapped, NaN -> None, +-inf -> "inf"/"-inf"."""
+    """Plain JSON types: numpy scalars/arrays unwrapped, NaN and +-inf -> None (numbers stay
+    numbers; where inf means "never reached", a ``*_censored`` field or ``bounded`` says so)."""
     if isinstance(value, Mapping):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray, pd.Series)):
@@ -70,11 +81,7 @@ def to_jsonable(value: Any) -> Any:
         return int(value)
     if isinstance(value, (float, np.floating)):
         v = float(value)
-        if math.isnan(v):
-            return None
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
+        return v if math.isfinite(v) else None
     if value is None or isinstance(value, str):
         return value
     if value is pd.NA or value is pd.NaT:
@@ -230,11 +237,89 @@ def training_measures(
                                        "time", "final", "auc"])
 
 
+def _num_envs(config: Any, end_steps: np.ndarray) -> int:
+    """Envs per agent of a training, which its metrics' floors depend on: from its run's stored
+    config (``symreward train``: ``config.num_envs``; experiments: ``rl.num_envs``), else the
+    gcd of its episode end steps (each is a multiple of it)."""
+    if isinstance(config, Mapping):
+        for key in ("config", "rl"):
+            sub = config.get(key)
+            envs = sub.get("num_envs") if isinstance(sub, Mapping) else None
+            if type(envs) is int and envs >= 1:
+                return envs
+    steps = np.asarray(end_steps, dtype=np.int64)
+    return max(1, int(np.gcd.reduce(steps))) if steps.size else 1
+
+
+def convergence_times(store: Store) -> pd.DataFrame:
+    """Per training and convergence metric (:data:`symreward.convergence.METRICS`): ``time``
+    (steps to threshold, or the budget where never reached), ``reached`` and ``floor`` (the
+    smallest step the metric can register for this training). ``trailing-100`` is the stored
+    ``steps_to_threshold``, ``trailing-10`` is computed from the stored episodes, ``eval`` from
+    the stored evaluation curve (trainings without one have no ``eval`` row)."""
+    tr = store.trainings
+    configs = (dict(zip(store.runs["run_id"].astype(int), store.runs["config"]))
+               if "config" in store.runs.columns else {})
+    rows = []
+    for _, t in tr.iterrows():
+        ends, lengths = t["episode_end_steps"], t["episode_lengths"]
+        budget = int(t["total_steps"])
+        envs = _num_envs(configs.get(int(t["run_id"])), ends)
+        stored = t["steps_to_threshold"]
+        hits = [(TRAILING, None if pd.isna(stored) else int(stored),
+                 window_floor(WINDOW, num_envs=envs)),
+                (SHORT, conv.steps_to_threshold(ends, lengths, window=SHORT_WINDOW),
+                 window_floor(SHORT_WINDOW, num_envs=envs))]
+        points = t["eval"] if "eval" in tr.columns else None
+        if points is not None and points.steps.size:
+            hits.append((EVAL, conv.eval_steps_to_threshold(points.steps, points.mean_lengths),
+                         int(points.steps[0])))
+        for metric, hit, floor in hits:
+            rows.append({"training_id": int(t["training_id"]), "group": str(t["group_label"]),
+                         "seed": int(t["seed"]), "metric": metric, "budget": budget,
+                         "reached": hit is not None, "time": float(budget if hit is None else hit),
+                         "floor": floor})
+    return pd.DataFrame(rows, columns=["training_id", "group", "seed", "metric", "budget",
+                                       "reached", "time", "floor"])
+
+
+def _complete_metrics(times: pd.DataFrame, n_trainings: Mapping[str, int],
+                      warn: Callable[[str], None]) -> pd.DataFrame:
+    """Only the (group, metric) pairs that every training of the group has: a group whose older
+    trainings have no evaluation curve gets no ``eval`` figures (never a mix), with a warning."""
+    keep = []
+    for (group, metric), part in times.groupby(["group", "metric"], sort=False):
+        if len(part) == n_trainings[group]:
+            keep.append(part)
+        else:
+            warn(f"training: group {group!r}: {n_trainings[group] - len(part)} of "
+                 f"{n_trainings[group]} trainings have no {metric!r} data (stored before it was "
+                 f"recorded); its {metric!r} metric is left out")
+    return pd.concat(keep) if keep else times.iloc[:0]
+
+
+def _metric_summary(times: pd.DataFrame, warn: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Per group and metric: convergence summary, floor and budget."""
+    out = []
+    for (group, metric), part in times.groupby(["group", "metric"], sort=False):
+        summary = stats.convergence_summary(part["time"].to_numpy(), part["reached"].to_numpy())
+        floors = [f for f in part["floor"] if f is not None and not pd.isna(f)]
+        if not summary["successes"]:
+            warn(f"training: group {group!r} never reached the threshold under metric "
+                 f"{metric!r}: its convergence figures and speedups are n/a")
+        out.append({"group": group, "family": family_of(group), "metric": metric,
+                    "floor": int(min(floors)) if floors else None,
+                    "budget": int(part["budget"].max()), **summary})
+    return out
+
+
 def _training_section(
-    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float
+    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float,
+    warn: Callable[[str], None] = lambda _msg: None,
 ) -> dict[str, Any]:
     tr = store.trainings
-    empty = {"summary": [], "comparisons": [], "convergence_comparisons": []}
+    empty = {"summary": [], "convergence": [], "comparisons": [], "convergence_comparisons": [],
+             "metrics": dict(conv.METRICS), "reward_scale": []}
     if tr.empty:
         return empty
     m = training_measures(tr)
@@ -244,9 +329,10 @@ def _training_section(
         part = m[m["group"] == label]
         rows = tr[tr["group_label"] == label]
         entry: dict[str, Any] = {
-            "group": label, "family": family_of(label),
+            "group": label, "family": family_of(label), "metric": TRAILING,
             "algo": ",".join(sorted(set(map(str, rows["algo"])))),
             "env": ",".join(sorted(set(map(str, rows["env"])))),
+            "shaping_mode": _shaping_modes(store, rows["run_id"]),
             "budget": int(part["budget"].max()),
             **stats.convergence_summary(part["time"].to_numpy(), part["reached"].to_numpy()),
         }
@@ -255,49 +341,111 @@ def _training_section(
                          n_resamples=n_resamples, seed=seed)
             entry.update({f"{measure}_{k}": v for k, v in s.items() if k != "n"})
         summary.append(entry)
+    times = _complete_metrics(convergence_times(store), m["group"].value_counts().to_dict(), warn)
+    per_metric = _metric_summary(times, warn)
+    out = {**empty, "summary": summary, "convergence": per_metric,
+           "reward_scale": controls.reward_scale_by_metric(
+               times, family_of=family_of, is_baseline=is_baseline, alpha=alpha)}
     if not with_stats:
-        return {**empty, "summary": summary}
+        return out
     comparisons = []
     # "time": steps to threshold with never-reached runs at the budget (a conservative MWU that
     # complements the log-rank test below)
     for measure in ("final", "auc", "time"):
         samples = {g: m.loc[m["group"] == g, measure].to_numpy(dtype=float) for g in groups}
         comparisons += _compare_families(samples, measure, alpha=alpha)
-    return {"summary": summary, "comparisons": comparisons,
-            "convergence_comparisons": _convergence_comparisons(
-                m, groups, n_resamples=n_resamples, seed=seed, alpha=alpha)}
+    floors = {(r["group"], r["metric"]): r["floor"] for r in per_metric}
+    out["comparisons"] = comparisons
+    out["convergence_comparisons"] = _convergence_comparisons(
+        times, groups, floors, n_resamples=n_resamples, seed=seed, alpha=alpha, warn=warn)
+    return out
+
+
+def _validity_section(store: Store, *, n_resamples: int, seed: int,
+                      warn: Callable[[str], None]) -> dict[str, Any]:
+    """Experiment V's fitness-validity correlations (:mod:`analysis.validity`); empty where
+    the store holds no V final trainings."""
+    if not validity.has_validity(store):
+        return validity.empty_section()
+    return validity.validity_section(store, times=convergence_times(store),
+                                     auc=training_measures(store.trainings),
+                                     n_resamples=n_resamples, seed=seed, warn=warn)
+
+
+def _shaping_modes(store: Store, run_ids: pd.Series) -> str:
+    """The shaping modes (additive, potential) the given runs' stored configs name."""
+    if "config" not in store.runs.columns:
+        return "additive"
+    configs = dict(zip(store.runs["run_id"].astype(int), store.runs["config"]))
+    return ",".join(sorted({controls.shaping_mode_of(configs.get(int(r)) or {})
+                            for r in set(run_ids)}))
+
+
+def _pairs(labels: list[str]) -> list[tuple[str, str]]:
+    """(base, new) of every pair of a family's groups: base is the one whose label names an
+    unshaped baseline (last part in BASELINE_NAMES), else the first in store order."""
+    out = []
+    for i, a in enumerate(labels):
+        for b in labels[i + 1:]:
+            out.append((b, a) if is_baseline(b) and not is_baseline(a) else (a, b))
+    return out
+
+
+def _speedup_row(tb: pd.DataFrame, tn: pd.DataFrame, floor: int | None, *, n_resamples: int,
+                 seed: int) -> dict[str, Any]:
+    """Log-rank test and speedups of new (tn) over base (tb) under one metric, each speedup with
+    the largest value the metric can show (base / new's floor) and its text: 'at least X' where
+    it reaches that limit, 'n/a' where the new group never reached the threshold."""
+    z, p = stats.logrank(tb["time"], tb["reached"], tn["time"], tn["reached"])
+    row: dict[str, Any] = {"floor": floor, "logrank_z": z, "logrank_p": p}
+    never = not tn["reached"].any()
+    base_of = {"median": stats.km_median(tb["time"], tb["reached"]),
+               "ert": stats.ert(tb["time"], tb["reached"])}
+    sp = stats.speedup(tb["time"], tb["reached"], tn["time"], tn["reached"],
+                       n_resamples=n_resamples, seed=seed)
+    budget = float(tb["budget"].max())
+    for name, est in sp.items():
+        limit = stats.speedup_limit(base_of[name], floor)
+        row[f"max_speedup_{name}"] = limit
+        # a baseline beyond its budget: the metric could show more than budget / floor
+        bound = stats.speedup_limit(budget, floor)
+        row[f"max_speedup_{name}_text"] = (_num(limit) if limit is not None else
+                                           f"> {_num(bound)}" if bound is not None else "--")
+        if never:
+            row.update({f"speedup_{name}_{k}": None for k in est.as_dict()})
+            row[f"speedup_{name}_floor_limited"] = False
+            row[f"speedup_{name}"] = "n/a"
+            continue
+        row.update({f"speedup_{name}_{k}": v for k, v in est.as_dict().items()})
+        row[f"speedup_{name}_floor_limited"] = est.reaches(limit)
+        row[f"speedup_{name}"] = est.text(limit=limit)
+    return row
 
 
 def _convergence_comparisons(
-    m: pd.DataFrame, groups: list[str], *, n_resamples: int, seed: int, alpha: float
+    times: pd.DataFrame, groups: list[str], floors: Mapping[tuple[str, str], int | None], *,
+    n_resamples: int, seed: int, alpha: float, warn: Callable[[str], None],
 ) -> list[dict[str, Any]]:
-    """Per family and pair: log-rank (Holm within the family) and speedups of new over base.
-
-    ``base`` is the group of the pair whose label names an unshaped baseline (last part in
-    BASELINE_NAMES), else the first of the pair in store order.
-    """
+    """Per family, metric and pair: log-rank (Holm within the family and metric) and speedups
+    of new over base (see :func:`_pairs`, :func:`_speedup_row`)."""
     rows = []
     for family, labels in families(groups).items():
-        part_rows = []
-        for i, a in enumerate(labels):
-            for b in labels[i + 1:]:
-                base, new = (b, a) if is_baseline(b) and not is_baseline(a) else (a, b)
-                tb = m[m["group"] == base]
-                tn = m[m["group"] == new]
-                z, p = stats.logrank(tb["time"], tb["reached"], tn["time"], tn["reached"])
-                sp = stats.speedup(tb["time"], tb["reached"], tn["time"], tn["reached"],
-                                   n_resamples=n_resamples, seed=seed)
-                row = {"family": family, "base": base, "new": new, "logrank_z": z,
-                       "logrank_p": p}
-                for name, est in sp.items():
-                    row.update({f"speedup_{name}_{k}": v for k, v in est.as_dict().items()})
-                    row[f"speedup_{name}"] = est.text()
+        for metric in conv.METRICS:
+            mine = times[times["metric"] == metric]
+            part_rows = []
+            for base, new in _pairs(labels):
+                tb, tn = mine[mine["group"] == base], mine[mine["group"] == new]
+                if tb.empty or tn.empty:
+                    continue
+                row = {"family": family, "metric": metric, "base": base, "new": new,
+                       **_speedup_row(tb, tn, floors.get((new, metric)),
+                                      n_resamples=n_resamples, seed=seed)}
                 part_rows.append(row)
-        if part_rows:
-            adjusted, reject = stats.holm([r["logrank_p"] for r in part_rows], alpha=alpha)
-            for r, p_adj, rej in zip(part_rows, adjusted, reject, strict=True):
-                r["logrank_p_holm"], r["logrank_reject"] = float(p_adj), bool(rej)
-            rows += part_rows
+            if part_rows:
+                adjusted, reject = stats.holm([r["logrank_p"] for r in part_rows], alpha=alpha)
+                for r, p_adj, rej in zip(part_rows, adjusted, reject, strict=True):
+                    r["logrank_p_holm"], r["logrank_reject"] = float(p_adj), bool(rej)
+                rows += part_rows
     return rows
 
 
@@ -361,7 +509,10 @@ def build_report(
         "evolution": _evolution_section(store, with_stats=with_stats, n_resamples=n_resamples,
                                         seed=seed, alpha=alpha),
         "training": _training_section(store, with_stats=with_stats, n_resamples=n_resamples,
-                                      seed=seed, alpha=alpha),
+                                      seed=seed, alpha=alpha, warn=warnings.append),
+        "validity": guarded("validity", lambda: _validity_section(
+            store, n_resamples=n_resamples if with_stats else 0, seed=seed,
+            warn=warnings.append), validity.empty_section()),
         "settings": {"with_stats": with_stats, "n_best": n_best, "n_clusters": n_clusters,
                      "cluster_max": cluster_max, "simplify": simplify, "timeout_s": timeout_s,
                      "semantic": semantic,
@@ -432,18 +583,55 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
     add("training_summary",
         [{**r, "success_ci": _ci_text(r["success_ci_low"], r["success_ci_high"]),
           "final_ci": _ci_text(r.get("final_iqm_ci_low"), r.get("final_iqm_ci_high")),
-          "auc_ci": _ci_text(r.get("auc_iqm_ci_low"), r.get("auc_iqm_ci_high"))}
+          "auc_ci": _ci_text(r.get("auc_iqm_ci_low"), r.get("auc_iqm_ci_high")),
+          **_censored_texts(r)}
          for r in tr["summary"]],
         ["group", "algo", "env", "n", "successes", "success_rate", "success_ci", "km_median",
          "ert", "final_iqm", "final_ci", "auc_iqm", "auc_ci"],
-        {"success_ci": "success 95% CI", "final_iqm": "final IQM", "final_ci": "final 95% CI",
-         "auc_iqm": "AUC IQM", "auc_ci": "AUC 95% CI", "km_median": "KM median",
-         "ert": "ERT"})
+        {"success_ci": f"success 95% CI ({TRAILING})", "final_iqm": "final IQM",
+         "final_ci": "final 95% CI", "auc_iqm": "AUC IQM", "auc_ci": "AUC 95% CI",
+         "km_median": f"KM median ({TRAILING})", "ert": f"ERT ({TRAILING})",
+         "successes": f"successes ({TRAILING})", "success_rate": "success rate"})
+    add("convergence",
+        [{**r, "success_ci": _ci_text(r["success_ci_low"], r["success_ci_high"]),
+          **_censored_texts(r)} for r in tr.get("convergence", [])],
+        ["group", "metric", "floor", "budget", "n", "successes", "success_rate", "success_ci",
+         "km_median", "ert"],
+        {"success_ci": "success 95% CI", "km_median": "KM median", "ert": "ERT",
+         "floor": "floor (steps)"})
     add("training_comparisons", tr["comparisons"],
         ["family", "measure", "a", "b", "n_a", "n_b", "median_a", "median_b", "U", "p",
          "p_holm", "a12", "magnitude"])
     add("convergence_comparisons", tr["convergence_comparisons"],
-        ["family", "base", "new", "logrank_z", "logrank_p", "logrank_p_holm", "speedup_median",
-         "speedup_ert"],
-        {"speedup_median": "speedup (median) [95% CI]", "speedup_ert": "speedup (ERT) [95% CI]"})
+        ["family", "metric", "base", "new", "floor", "logrank_z", "logrank_p", "logrank_p_holm",
+         "speedup_median", "max_speedup_median_text", "speedup_ert", "max_speedup_ert_text"],
+        {"speedup_median": "speedup (median) [95% CI]", "speedup_ert": "speedup (ERT) [95% CI]",
+         "max_speedup_median_text": "max shown (median)", "max_speedup_ert_text": "max shown (ERT)",
+         "floor": "floor (steps)"})
+    # does the fitness rank trees as their final trainings do? see analysis.validity
+    add("fitness_validity", report.get("validity", {}).get("table", []),
+        ["algo", "setting", "score", "n", *validity.MEASURES],
+        {m: f"rho vs {m}" for m in validity.MEASURES} | {"n": "candidates"})
+    # does a function beat its own constant (same mean shaping term)? see analysis.controls
+    add("reward_scale_controls", tr.get("reward_scale", []),
+        ["family", "metric", "group", "control", "baseline", "km_median_group",
+         "km_median_control", "km_median_baseline", "logrank_p_holm_baseline",
+         "logrank_p_holm_control", "verdict"],
+        {"km_median_group": "KM median", "km_median_control": "KM median (constant)",
+         "km_median_baseline": "KM median (none)", "logrank_p_holm_baseline": "p vs none (Holm)",
+         "logrank_p_holm_control": "p vs constant (Holm)", "verdict": "gain is"})
+    return out
+
+
+def _censored_texts(row: Mapping[str, Any]) -> dict[str, Any]:
+    """KM median and ERT for a table: the number, '> budget' where the median lies beyond the
+    budget, 'n/a' where no run reached the threshold."""
+    out: dict[str, Any] = {}
+    for key in ("km_median", "ert"):
+        if row.get(key) is not None:
+            out[key] = row[key]
+        elif not row.get("successes"):
+            out[key] = "n/a"
+        else:
+            out[key] = f"> {_num(row.get('budget'))}"
     return out

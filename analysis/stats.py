@@ -202,8 +202,24 @@ class Estimate:
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
 
-    def text(self, fmt: str = "{:.3g}") -> str:
-        """'2.1 [1.6, 2.9]', '2.1' without a CI, or '> 1.6' when only a lower bound is known."""
+    def reaches(self, limit: float | None) -> bool:
+        """Whether the estimate or the top of its CI reaches ``limit``, the largest value the
+        metric can show (see :func:`speedup_limit`); never for an unknown (None/inf) limit."""
+        if limit is None or not math.isfinite(limit):
+            return False
+        top = self.ci_high if math.isfinite(self.ci_high) else self.estimate
+        return max(self.estimate, top) >= limit * (1.0 - 1e-9)
+
+    def text(self, fmt: str = "{:.3g}", *, limit: float | None = None) -> str:
+        """'2.1 [1.6, 2.9]', '2.1' without a CI, or '> 1.6' when only a lower bound is known.
+
+        With a ``limit`` (the largest speedup the metric can show) that the estimate reaches:
+        'at least 2.1' (the true speedup may be larger; the metric's floor hides it); that only
+        the CI reaches: 'at least <CI low>'."""
+        if limit is not None and self.reaches(limit):
+            at_limit = self.estimate >= limit * (1.0 - 1e-9)
+            low = self.estimate if at_limit or math.isnan(self.ci_low) else self.ci_low
+            return "at least " + fmt.format(low)
         if not self.bounded:
             return "> " + fmt.format(self.lower_bound)
         if math.isnan(self.ci_low):
@@ -313,6 +329,18 @@ def speedup(
     }
 
 
+def speedup_limit(base_time: float, floor: float | None) -> float | None:
+    """The largest speedup over a baseline that a metric can show: ``base_time / floor``.
+
+    A metric cannot fire before its floor (:mod:`symreward.convergence`), so a group's time is
+    at least the floor and its speedup over a baseline summarised by ``base_time`` (KM median or
+    ERT) at most this. None when unknown: no floor, or a baseline that never got there (inf).
+    """
+    if floor is None or not floor > 0 or not math.isfinite(base_time):
+        return None
+    return float(base_time) / float(floor)
+
+
 # ----------------------------------------------------------------------------------------- IQM
 def iqm(values: Sequence[float] | np.ndarray) -> float:
     """Interquartile mean: ``scipy.stats.trim_mean(values, 0.25)`` (rliable's aggregate_iqm)."""
@@ -353,6 +381,10 @@ def convergence_summary(
 ) -> dict[str, object]:
     """Per-group convergence: n, successes, success rate + Wilson CI, KM median, ERT.
 
+    ``km_median`` and ``ert`` are inf where undefined (the median: half or more of the runs
+    never reached the threshold; ERT: none did); ``km_median_censored`` / ``ert_censored`` say
+    so, for JSON, where inf is written as null.
+
     Args:
         times: (n_runs,) steps to threshold, or the budget for runs that never reached it.
         reached: (n_runs,) bool.
@@ -360,8 +392,10 @@ def convergence_summary(
     t = _as_1d(times, "times")
     ok = np.asarray(reached, dtype=bool).ravel()
     lo, hi = wilson_interval(int(ok.sum()), int(t.size), confidence=confidence)
+    median, expected = km_median(t, ok), ert(t, ok)
     return {
         "n": int(t.size), "successes": int(ok.sum()), "success_rate": float(ok.mean()),
         "success_ci_low": lo, "success_ci_high": hi,
-        "km_median": km_median(t, ok), "ert": ert(t, ok),
+        "km_median": median, "km_median_censored": math.isinf(median),
+        "ert": expected, "ert_censored": math.isinf(expected),
     }

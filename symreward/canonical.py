@@ -65,11 +65,19 @@ def canonical_key(tree: Any, *, n_vars: int = 4) -> str:
 
 def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
     """Hash of everything a stored evaluation's result depends on besides the shaping function:
-    algo, env variant, training hyperparameters and phases, fitness definition and key version.
-    ``training.max_batch`` is excluded (it changes speed only)."""
+    algo, env variant, training hyperparameters and phases, the schedule's horizon, the shaping
+    mode and clip, the fitness definition and key version. ``training.max_batch`` is excluded
+    (it changes speed only).
+
+    Settings that mean what a store made before they existed meant (schedule compressed into
+    the fitness run, range enforced by a penalty, additive shaping) leave the hash as it was, so
+    such a store's evaluations stay reusable under the same settings and under no others;
+    ``fitness.lambda_domain`` counts only where it weighs (``fitness.domain = penalty``)."""
     training = to_dict(cfg)["training"]
     training.pop("max_batch", None)
     algo = training["algo"]
+    fitness = to_dict(cfg)["fitness"]
+    schedule, domain = fitness.pop("schedule"), fitness.pop("domain")
     relevant = {
         "key": KEY_VERSION,
         "env": env_variant,
@@ -79,7 +87,14 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
         "shaping_clip": training["shaping_clip"],
         "device": training["device"],
         algo: training[algo],
-        "fitness": to_dict(cfg)["fitness"],
+        "fitness": fitness,
     }
+    if schedule == "final" and cfg.training.final_steps > cfg.training.total_timesteps:
+        relevant["schedule_horizon"] = cfg.training.final_steps
+    if domain != "penalty":
+        fitness.pop("lambda_domain")
+        relevant["domain"] = domain
+    if training["shaping_mode"] != "additive":
+        relevant["shaping_mode"] = training["shaping_mode"]
     blob = json.dumps(relevant, sort_keys=True)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:32]

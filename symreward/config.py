@@ -32,6 +32,9 @@ from typing import Any
 
 __all__ = [
     "ConfigError",
+    "MAX_SEED",
+    "MAX_POPULATION",
+    "MAX_BATCH",
     "SearchConfig",
     "FitnessConfig",
     "PPOSection",
@@ -47,6 +50,10 @@ __all__ = [
     "to_json",
     "flatten",
     "diff_configs",
+    "LEGACY_VALUES",
+    "with_legacy_values",
+    "comparable_configs",
+    "set_items",
 ]
 
 
@@ -58,15 +65,30 @@ class ConfigError(ValueError):
         self.key = key
 
 
-def _meta(check: str = "", doc: str = "") -> dict[str, str]:
-    return {"check": check, "doc": doc}
+MAX_SEED: int = 2**32 - 1
+"""Largest run seed (``seed_base + runs - 1``). The search seeds numpy's global RNG with the run
+seed, and ``np.random.seed`` takes 0 .. 2**32 - 1; numpy's ``SeedSequence``, the agents' random
+streams and SQLite's INTEGER take more, so this is the binding limit."""
+
+MAX_POPULATION: int = 100_000
+"""Largest ``search.population``: 200 times the thesis's 500, far beyond what any study here
+trains, and small enough that one generation's trees and records fit in memory."""
+
+MAX_BATCH: int = 4096
+"""Largest ``training.max_batch`` (agents trained in one call); ``symreward train`` takes at most
+as many seeds at once."""
+
+
+def _meta(check: str = "", doc: str = "", most: int | None = None) -> dict[str, Any]:
+    """Field metadata: ``check`` a rule of :func:`_check`, ``most`` an upper bound (inclusive)."""
+    return {"check": check, "doc": doc, "most": most}
 
 
 @dataclass(frozen=True)
 class SearchConfig:
     """The GP search (thesis 5.2.3; defaults are the final setup A1/A2/A4: 500 x 15, k=5)."""
 
-    population: int = field(default=500, metadata=_meta(">=2"))
+    population: int = field(default=500, metadata=_meta(">=2", most=MAX_POPULATION))
     generations: int = field(default=15, metadata=_meta(">=1"))
     tournament: int = field(default=5, metadata=_meta(">=1"))
     mutation: float = field(default=0.3, metadata=_meta("prob", "varAnd mutation probability"))
@@ -96,12 +118,32 @@ class FitnessConfig:
     produces before an episode terminates.
 
     The thesis gives no values for the weights. The defaults are this toolkit's choice, on the
-    scale of ``performance`` (a sum of 50 per-phase mean lengths, 500 to 25,000): a mean
-    violation of 1 costs 100 (two phases at 50 steps), a constant function costs 1000 ("a strong
-    penalty"); forgetting and volatility are recorded but weigh 0 unless set.
+    scale of ``performance`` (a sum of 50 per-phase mean lengths, at most 50 x 500 = 25,000;
+    an unshaped PPO agent scores about 6,000-9,500). ``lambda_domain = 25,000`` makes the
+    thesis's [0, 1] range bind: a tree that violates it by 1 on every domain state loses at
+    least everything a curve can earn, so it scores at most 0, below the unshaped baseline (the
+    former default of 100 cost it 1-2% of a typical score and never bound). Smaller violations
+    cost in proportion (a mean violation of 0.01 costs 250, half a phase at 500 steps). For
+    ``training.phases = P`` the same guarantee needs ``lambda_domain >= 500 * P``. A constant
+    function costs 1000 ("a strong penalty"); forgetting and volatility are recorded but weigh 0
+    unless set.
+
+    ``domain`` says how the range is enforced: ``penalty`` (default) subtracts
+    ``lambda_domain * domain``; ``clip`` clips the shaping function to [0, 1] while training
+    (the domain and constant penalties then see the clipped values, so ``domain`` is 0); ``off``
+    neither (``domain`` is still recorded). Penalty is the default because it is the thesis's
+    design and keeps the search's functions inside the range without changing what the agent
+    is trained on; ``clip`` is the alternative for comparison.
+
+    ``schedule``: ``final`` (default) trains each candidate as the first ``phases`` phases of
+    the final training of ``training.final_steps`` steps (the learning rate anneals, and DQN's
+    epsilon decays, over the final training's length; DQN's learning starts at the same absolute
+    step), so the fitness measures the beginning of the run it is meant to predict.
+    ``compressed`` runs the schedules over the fitness run alone (the behaviour before this
+    option existed).
     """
 
-    lambda_domain: float = field(default=100.0, metadata=_meta(">=0.0"))
+    lambda_domain: float = field(default=25_000.0, metadata=_meta(">=0.0"))
     lambda_const: float = field(default=1000.0, metadata=_meta(">=0.0"))
     const_threshold: float = field(default=1e-6, metadata=_meta(">=0.0", "variance threshold"))
     lambda_forgetting: float = field(default=0.0, metadata=_meta(">=0.0"))
@@ -110,6 +152,10 @@ class FitnessConfig:
     domain_seed: int = field(default=0, metadata=_meta(">=0"))
     domain_low: tuple[float, ...] = field(default=(-4.8, -3.0, -0.418, -3.5), metadata=_meta("box"))
     domain_high: tuple[float, ...] = field(default=(4.8, 3.0, 0.418, 3.5), metadata=_meta("box"))
+    domain: str = field(default="penalty", metadata=_meta(
+        "choice:penalty,clip,off", "how the [0, 1] range is enforced"))
+    schedule: str = field(default="final", metadata=_meta(
+        "choice:final,compressed", "final: the fitness run is the start of the final training"))
 
 
 @dataclass(frozen=True)
@@ -171,17 +217,38 @@ class TrainingConfig:
     ``backend`` (where candidates train: ``inprocess``, ``processes`` or ``ray``, see
     :mod:`symreward.backends`), ``workers`` (processes, or Ray batches per generation; 0 = one
     per usable CPU, or the Ray cluster's CPUs) and ``ray_address`` (``""`` = ``$RAY_ADDRESS`` or
-    a local Ray) change speed only, like ``max_batch``.
+    a local Ray) change speed only, like ``max_batch``. Local workers (``processes``, a local
+    Ray) are at most the usable CPUs unless ``workers_force`` is set; the run's estimated memory
+    must fit either way (:mod:`symreward.backends.resources`).
+
+    ``shaping_mode``: ``additive`` (reward + f(s')) or ``potential`` (reward + gamma * f(s') -
+    f(s), f(terminal) = 0; Ng, Harada & Russell 1999, which leaves the optimal policy
+    unchanged). It lives here, beside ``shaping_clip``, because it changes what the agent is
+    trained on, for the fitness runs and the final trainings alike, not how a run is scored.
+    ``final_steps``: the length of the final training (500,000, the thesis's appendix A); with
+    ``fitness.schedule = "final"`` each fitness run is its first ``phases`` phases.
     """
 
     algo: str = field(default="ppo", metadata=_meta("choice:ppo,dqn"))
     phases: int = field(default=50, metadata=_meta(">=1"))
     dqn_phase_steps: int = field(default=512, metadata=_meta(">=1"))
     shaping_clip: tuple[float, ...] = field(default=(), metadata=_meta("clip"))
-    device: str = field(default="cpu", metadata=_meta("nonempty"))
-    max_batch: int = field(default=64, metadata=_meta(">=1"))
+    shaping_mode: str = field(default="additive", metadata=_meta(
+        "choice:additive,potential", "additive: r + f(s'); potential: r + gamma*f(s') - f(s)"))
+    final_steps: int = field(default=500_000, metadata=_meta(
+        ">=1", "env steps of the final training (fitness.schedule = final)"))
+    device: str = field(default="cpu", metadata=_meta("nonempty", "cpu, cuda or cuda:N"))
+    eval_every: int = field(default=5120, metadata=_meta(
+        ">=0", "final trainings (experiments B, C): greedy evaluation every N env steps, 0 = off;"
+        " fitness runs never evaluate"))
+    eval_episodes: int = field(default=5, metadata=_meta(
+        ">=1", "episodes per greedy evaluation of the final trainings"))
+    max_batch: int = field(default=64, metadata=_meta(">=1", most=MAX_BATCH))
     backend: str = field(default="inprocess", metadata=_meta("choice:inprocess,processes,ray"))
-    workers: int = field(default=0, metadata=_meta(">=0", "0 = one per usable CPU"))
+    workers: int = field(default=0, metadata=_meta(
+        ">=0", "0 = one per usable CPU; at most the usable CPUs unless workers_force"))
+    workers_force: bool = field(default=False, metadata=_meta(
+        "", "allow training.workers above the usable CPUs (evolve --force-workers)"))
     ray_address: str = ""
     ppo: PPOSection = field(default_factory=PPOSection)
     dqn: DQNSection = field(default_factory=DQNSection)
@@ -205,7 +272,9 @@ class RunConfig:
 
     env: str = field(default="CartPole", metadata=_meta("nonempty"))
     runs: int = field(default=1, metadata=_meta(">=1"))
-    seed_base: int = field(default=42, metadata=_meta(">=0"))
+    seed_base: int = field(default=42, metadata=_meta(
+        ">=0", f"run i uses seed seed_base + i; seed_base + runs - 1 <= {MAX_SEED} (2**32 - 1)",
+        most=MAX_SEED))
     group: str = field(default="default", metadata=_meta("nonempty"))
     search: SearchConfig = field(default_factory=SearchConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
@@ -220,7 +289,8 @@ QUICK_PRESET: Mapping[str, Any] = {
 of this project's 2-core machine (about half the evaluations are reused duplicates)."""
 
 EXECUTION_KEYS: frozenset[str] = frozenset(
-    {"training.max_batch", "training.backend", "training.workers", "training.ray_address"}
+    {"training.max_batch", "training.backend", "training.workers", "training.workers_force",
+     "training.ray_address"}
 )
 """Keys that change speed only; ``--resume`` accepts a different value for them."""
 
@@ -318,6 +388,11 @@ def _check(key: str, rule: str, value: Any) -> None:
         raise AssertionError(rule)
 
 
+def _check_most(key: str, most: int | None, value: Any) -> None:
+    if most is not None and value > most:
+        raise ConfigError(key, f"must be <= {most}, got {value!r}")
+
+
 def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
     if not isinstance(data, Mapping):
         raise ConfigError(prefix[:-1], f"expected a table, got {_describe(data)}")
@@ -337,6 +412,7 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
             continue
         value = _coerce(key, tp, data[name])
         _check(key, fld.metadata.get("check", ""), value)
+        _check_most(key, fld.metadata.get("most"), value)
         kwargs[name] = value
     return cls(**kwargs)
 
@@ -353,10 +429,30 @@ def _cross_checks(cfg: RunConfig) -> None:
         raise ConfigError("search.init_max_depth", "must be <= search.max_depth")
     if len(s.seed_exprs) > s.population:
         raise ConfigError("search.seed_exprs", f"at most search.population ({s.population}) expressions")
+    if cfg.seed_base + cfg.runs - 1 > MAX_SEED:
+        raise ConfigError(
+            "seed_base",
+            f"seed_base + runs - 1 must be <= {MAX_SEED} (run seeds seed numpy's 32-bit RNG), "
+            f"got {cfg.seed_base} + {cfg.runs} - 1",
+        )
     f = cfg.fitness
     for i, (lo, hi) in enumerate(zip(f.domain_low, f.domain_high)):
         if not lo < hi:
             raise ConfigError("fitness.domain_high", f"entry {i} must exceed fitness.domain_low's ({lo} >= {hi})")
+    t = cfg.training
+    if f.domain == "clip" and t.shaping_clip:
+        raise ConfigError(
+            "training.shaping_clip",
+            "must be [] with fitness.domain = clip (which clips the shaping to [0, 1]); "
+            "set one of them",
+        )
+    if f.schedule == "final" and t.final_steps < t.total_timesteps:
+        raise ConfigError(
+            "training.final_steps",
+            f"must be >= the fitness run's {t.total_timesteps} steps (training.phases x "
+            f"{t.phase_steps}) with fitness.schedule = final, got {t.final_steps}; "
+            "or set fitness.schedule = compressed",
+        )
     p = cfg.training.ppo
     if (p.num_envs * p.num_steps) % p.num_minibatches:
         raise ConfigError(
@@ -416,6 +512,56 @@ def diff_configs(
         for k in sorted(set(fa) | set(fb))
         if k not in skip and fa.get(k) != fb.get(k)
     ]
+
+
+LEGACY_VALUES: Mapping[str, Any] = {
+    "fitness.schedule": "compressed",
+    "fitness.domain": "penalty",
+    "training.shaping_mode": "additive",
+    "training.final_steps": 500_000,
+    # evaluation settings do not change a search; older configs read as today's defaults
+    "training.eval_every": 5120,
+    "training.eval_episodes": 5,
+}
+"""What a config stored before a key existed meant by its absence: the behaviour of that time
+(e.g. fitness runs on their own, compressed schedule)."""
+
+
+def with_legacy_values(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored config dict with every key of :data:`LEGACY_VALUES` it lacks filled in, so it
+    compares with a config of today by what it meant."""
+    out = json.loads(json.dumps(stored))
+    for key, value in LEGACY_VALUES.items():
+        node = out
+        *parents, last = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node.setdefault(last, value)
+    return out
+
+
+def comparable_configs(
+    a: Mapping[str, Any], b: Mapping[str, Any]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Two config dicts without the keys that change nothing under their settings
+    (``training.final_steps`` where either has ``fitness.schedule = compressed``: then it is
+    inert, or the schedules differ anyway), for comparing them by what they do."""
+    out = json.loads(json.dumps(a)), json.loads(json.dumps(b))
+    if any(c.get("fitness", {}).get("schedule") == "compressed" for c in out):
+        for c in out:
+            c.get("training", {}).pop("final_steps", None)
+    return out
+
+
+def set_items(pairs: Iterable[tuple[str, Any]]) -> str:
+    """``--set key=value`` options that reproduce the given values (TOML values; bare strings)."""
+
+    def text(value: Any) -> str:
+        if isinstance(value, str):
+            return value
+        return json.dumps(list(value) if isinstance(value, tuple) else value, separators=(",", ":"))
+
+    return " ".join(f"--set {k}={text(v)}" for k, v in pairs)
 
 
 def parse_set(item: str) -> tuple[str, Any]:

@@ -16,6 +16,14 @@ Exact definitions (``P`` phases of ``S`` env steps each; phase ``p`` covers the 
 * ``volatility`` = standard deviation (ddof=0) of ``c``.
 * ``total`` = performance - lambda_domain*domain - lambda_const*const
   - lambda_forgetting*forgetting - lambda_volatility*volatility.
+* ``shaping_mean`` / ``shaping_std`` (recorded, never weighted): mean and standard deviation of
+  the shaping term the agent received over the steps of its training run. A large mean with a
+  small spread marks a rescaler of the reward rather than a carrier of information; the
+  constant-control arm of experiments B and C trains with that mean as a constant.
+
+How the [0, 1] range is enforced is ``fitness.domain`` (:func:`score`): ``penalty`` weighs
+``domain`` with lambda_domain; ``clip`` trains on clip(f, 0, 1) and computes the penalties on
+those values (so ``domain`` is 0); ``off`` gives ``domain`` weight 0.
 
 States for ``domain``/``const`` are drawn uniformly from a finite box (:func:`domain_states`,
 default in :class:`symreward.config.FitnessConfig`), with a fixed seed, so every candidate is
@@ -26,11 +34,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 __all__ = [
     "COMPONENTS",
+    "SHAPING_COMPONENTS",
+    "DOMAIN_RANGE",
+    "score",
     "LearningCurve",
     "FitnessResult",
     "learning_curve",
@@ -43,6 +55,8 @@ __all__ = [
 ]
 
 COMPONENTS: tuple[str, ...] = ("performance", "domain", "const", "forgetting", "volatility")
+SHAPING_COMPONENTS: tuple[str, ...] = ("shaping_mean", "shaping_std")
+DOMAIN_RANGE: tuple[float, float] = (0.0, 1.0)  # the thesis's range for a shaping function
 
 _NONFINITE_AS = 1e12  # a non-finite shaping output counts as a huge (finite) violation
 
@@ -177,3 +191,37 @@ def compute_fitness(
         - lambda_volatility * comps["volatility"]
     )
     return FitnessResult(components=comps, total=float(total))
+
+
+def score(
+    curve: np.ndarray,
+    shaping_values: np.ndarray,
+    fitness: Any,
+    *,
+    shaping_mean: float | None = None,
+    shaping_std: float | None = None,
+) -> FitnessResult:
+    """The fitness under a :class:`symreward.config.FitnessConfig` (weights and ``domain``
+    mode, see the module docstring), with the training run's shaping statistics added to the
+    components when they were recorded.
+
+    Args:
+        curve: (P,) learning curve.
+        shaping_values: (N,) raw f on the domain states.
+        fitness: the ``FitnessConfig``.
+        shaping_mean, shaping_std: from the training result (None: not recorded).
+    """
+    values = np.asarray(shaping_values, dtype=np.float64)
+    if fitness.domain == "clip":
+        values = np.clip(_finite(values), *DOMAIN_RANGE)
+    result = compute_fitness(
+        curve, values,
+        lambda_domain=fitness.lambda_domain if fitness.domain == "penalty" else 0.0,
+        lambda_const=fitness.lambda_const, const_threshold=fitness.const_threshold,
+        lambda_forgetting=fitness.lambda_forgetting, lambda_volatility=fitness.lambda_volatility,
+    )
+    if shaping_mean is None or shaping_std is None:
+        return result
+    components = {**result.components, "shaping_mean": float(shaping_mean),
+                  "shaping_std": float(shaping_std)}
+    return FitnessResult(components=components, total=result.total)

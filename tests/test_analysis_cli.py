@@ -81,10 +81,12 @@ def test_training_store_convergence_keeps_censored_runs(tmp_path: Path) -> None:
     })
     report = json.loads(ok(run(analyze, db, "--stats", "--json", *FAST)).stdout)
     none, evolved = report["training"]["summary"]
-    assert (none["n"], none["successes"], none["km_median"]) == (5, 2, "inf")
+    assert (none["n"], none["successes"], none["km_median"]) == (5, 2, None)  # null, not "inf"
+    assert none["km_median_censored"] and not none["ert_censored"]
     assert none["ert"] == pytest.approx((12000 + 15000 + 3 * 20000) / 2)
     assert (evolved["n"], evolved["successes"], evolved["km_median"]) == (5, 4, 5000.0)
-    (conv,) = report["training"]["convergence_comparisons"]
+    (conv,) = [c for c in report["training"]["convergence_comparisons"]
+               if c["metric"] == "trailing-100"]
     assert (conv["base"], conv["new"]) == ("ppo/none", "ppo/evolved")
     assert conv["speedup_median"].startswith("> ")  # the baseline's median is never reached
     assert conv["speedup_ert_estimate"] == pytest.approx(none["ert"] / evolved["ert"])

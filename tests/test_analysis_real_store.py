@@ -67,7 +67,8 @@ def test_analyze_and_inspect_a_store_written_by_symreward_store(tmp_path: Path) 
     assert evo["a12"] == 0.0
     assert report["best_expressions"][0]["expr"] == "neg(abs(omega))"
     assert report["best_expressions"][0]["parents"]
-    (conv,) = report["training"]["convergence_comparisons"]
+    (conv,) = [c for c in report["training"]["convergence_comparisons"]
+               if c["metric"] == "trailing-100"]
     assert conv["base"] == "ppo/none"
     assert [r["generation"] for r in report["diversity"] if r["run_id"] == 1] == [0, 1]
     result = CliRunner().invoke(inspect_cmd, [str(db), "--group", "A1-1", "--json",

@@ -165,8 +165,9 @@ def test_cli_backend_options_reach_the_config(tmp_path, monkeypatch) -> None:
     db = tmp_path / "s.db"
     args = ["--set", "search.population=4", "--set", "search.generations=1",
             "--set", "training.phases=2"]
+    # 3 workers may be more than this machine's CPUs: --force-workers allows it
     res = CliRunner().invoke(main, ["evolve", "--db", str(db), *args, "--backend", "processes",
-                                    "--workers", "3", "--ray-address", "auto"])
+                                    "--workers", "3", "--force-workers", "--ray-address", "auto"])
     assert res.exit_code == 0, res.output
     t = seen["training"]
     assert (t.backend, t.workers, t.ray_address) == ("processes", 3, "auto")

@@ -26,7 +26,7 @@ from symreward.search import SyntheticEvaluator
 
 
 def test_shipped_experiments_are_the_thesis_chapter_6():
-    assert experiment_names() == ["A1", "A2", "A3", "A4", "B", "C"]
+    assert experiment_names() == ["A1", "A2", "A3", "A4", "B", "C", "V"]
     a1 = load_experiment("a1")  # case-insensitive
     designs = [(c.settings["search.population"], c.settings["search.generations"])
                for c in a1.config_settings()]
@@ -37,7 +37,8 @@ def test_shipped_experiments_are_the_thesis_chapter_6():
             assert s["search.population"] * s["search.generations"] * s["runs"] == 75_000
     assert [c.settings["search.tournament"] for c in load_experiment("A4").config_settings()] == [2, 5, 7]
     b = load_experiment("B")
-    assert b.algos == ("ppo", "dqn") and b.approaches == ("none", "manual", "random", "evolved")
+    assert b.algos == ("ppo", "dqn") and b.approaches == (
+        "none", "manual", "random", "evolved", "random_const", "evolved_const")
     assert (b.final_steps, b.final_seeds) == (500_000, 20)
     c = load_experiment("C")
     assert len(c.variants) == 8 and c.thesis_expr == "mul(theta, sub(sub(theta, omega), omega))"
@@ -85,7 +86,9 @@ def _fake_train(calls: list[int]):
             out.append(TrainingResult(seed=a.seed, total_steps=config.total_timesteps,
                                       episode_end_steps=ends, episode_lengths=lengths,
                                       episode_returns=lengths.astype(float), update_metrics={},
-                                      steps_to_threshold=solve + a.seed, final_mean_length=float(lengths.mean())))
+                                      steps_to_threshold=solve + a.seed, final_mean_length=float(lengths.mean()),
+                                      shaping_mean=0.25 * (a.seed + 1) if a.shaping.tree is not None else 0.0,
+                                      shaping_std=0.0))
         return out
 
     return train
@@ -112,7 +115,7 @@ def test_b_runs_searches_then_every_approach_and_resumes(tmp_path):
     assert any("B/ppo/search-evolve run 1 generation 2/2: best" in line for line in log)
     groups = [s["group"] for s in summary["stages"]]
     assert groups == [g for _, g in planned_groups(_tiny_b())]
-    assert calls == [8]  # 4 approaches x 2 seeds trained as one population batch
+    assert calls == [12]  # 6 arms (4 approaches, 2 constant controls) x 2 seeds in one batch
     con = sqlite3.connect(db)
     rows = dict(con.execute("SELECT r.group_label, t.shaping FROM trainings t JOIN runs r USING(run_id)"
                             " WHERE t.seed = 0").fetchall())
@@ -129,7 +132,7 @@ def test_b_runs_searches_then_every_approach_and_resumes(tmp_path):
     with pytest.raises(ExperimentError, match="--resume"):
         run_experiment(_tiny_b(), _ctx(db, calls))
     again = run_experiment(_tiny_b(), _ctx(db, calls, resume=True))
-    assert calls == [8]  # nothing retrained
+    assert calls == [12]  # nothing retrained
     assert all(s.get("skipped") for s in again["stages"] if s["kind"] == "train")
     assert sqlite3.connect(db).execute("SELECT COUNT(*) FROM runs").fetchone()[0] == before
 
@@ -148,8 +151,10 @@ def test_c_takes_bs_best_or_an_explicit_expression(tmp_path):
     assert rows == [
         ("C/CartPole/none", "CartPole", "none", 2),
         ("C/CartPole/shaped", "CartPole", "mul(theta, sub(sub(theta, omega), omega))", 2),
+        ("C/CartPole/shaped_const", "CartPole", "0.375", 2),  # mean of the seeds' 0.25, 0.5
         ("C/HighGravity/none", "HighGravity", "none", 2),
         ("C/HighGravity/shaped", "HighGravity", "mul(theta, sub(sub(theta, omega), omega))", 2),
+        ("C/HighGravity/shaped_const", "HighGravity", "0.375", 2),
     ]
 
     bdb = tmp_path / "bc.db"
@@ -167,7 +172,7 @@ def test_cli_list_show_and_bad_input():
     runner = CliRunner()
     res = runner.invoke(main, ["experiment", "list", "--json"])
     assert res.exit_code == 0
-    assert [e["name"] for e in json.loads(res.output)] == ["A1", "A2", "A3", "A4", "B", "C"]
+    assert [e["name"] for e in json.loads(res.output)] == ["A1", "A2", "A3", "A4", "B", "C", "V"]
     res = runner.invoke(main, ["experiment", "show", "A4", "--scale", "0.01"])
     assert res.exit_code == 0 and "A4-2" in res.output and "search.tournament=7" in res.output
     res = runner.invoke(main, ["experiment", "run", "nope", "--db", "x.db"])

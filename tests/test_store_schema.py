@@ -43,8 +43,8 @@ def store(tmp_path):
     s.close()
 
 
-def _run(store: Store, fingerprint: str = "fp") -> int:
-    return store.create_run(kind="evolve", group_label="g", algo="ppo", env="CartPole", seed=42,
+def _run(store: Store, fingerprint: str = "fp", seed: int = 42) -> int:
+    return store.create_run(kind="evolve", group_label="g", algo="ppo", env="CartPole", seed=seed,
                             config={"runs": 1}, eval_fingerprint=fingerprint)
 
 
@@ -106,7 +106,7 @@ def test_reader_sees_only_committed_generations(store) -> None:
 
 def test_find_reusable_takes_earliest_trained_with_same_fingerprint(store) -> None:
     a = _run(store, "fp")
-    b = _run(store, "other")
+    b = _run(store, "other", seed=43)  # one evolve run per (group, seed)
     ids_a = store.commit_generation(a, 0, [_record(0, "k0", 1.0), _record(1, "k0", 9.0)],
                                     stats={}, checkpoint=None)
     store.commit_generation(b, 0, [_record(0, "k1", 3.0)], stats={}, checkpoint=None)

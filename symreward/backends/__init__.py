@@ -14,6 +14,9 @@ An agent's result depends only on its own spec and seed, never on the batch it t
 the backend, the worker count and the batch size change speed only: the store gets the same
 evaluations (``symreward.config.EXECUTION_KEYS`` lets ``--resume`` switch them). Trees cross
 process boundaries as prefix strings (:mod:`symreward.backends.payload`).
+
+What a run asks of the machine (device, local workers, memory) is checked before anything is
+written or started: :mod:`symreward.backends.resources`.
 """
 
 from __future__ import annotations

@@ -43,7 +43,8 @@ class EvalResult:
 
     ``episode_end_steps`` (E,) int64 and ``episode_lengths`` (E,) int64 (unshaped) are what the
     fitness reads (a :class:`symreward.search.evaluation.CurveSource`); ``episode_returns`` (E,)
-    float64 unshaped.
+    float64 unshaped; ``shaping_mean`` / ``shaping_std`` the shaping term's statistics (None:
+    not recorded).
     """
 
     seed: int
@@ -53,6 +54,8 @@ class EvalResult:
     episode_returns: np.ndarray
     steps_to_threshold: int | None
     final_mean_length: float
+    shaping_mean: float | None = None
+    shaping_std: float | None = None
 
 
 def rl_spec(evaluator: Any) -> dict[str, Any]:
@@ -67,6 +70,7 @@ def rl_spec(evaluator: Any) -> dict[str, Any]:
         },
         "env": evaluator.env_params.as_dict(),
         "clip": None if evaluator.clip is None else [float(c) for c in evaluator.clip],
+        "mode": getattr(evaluator, "mode", "additive"),
         "device": evaluator.device,
     }
 
@@ -120,6 +124,8 @@ def encode_results(results: Sequence[Any]) -> str:
                                 else np.asarray(returns, dtype=np.float64)).tolist(),
             "steps_to_threshold": getattr(r, "steps_to_threshold", None),
             "final_mean_length": float(getattr(r, "final_mean_length", 0.0)),
+            "shaping_mean": _optional_float(getattr(r, "shaping_mean", None)),
+            "shaping_std": _optional_float(getattr(r, "shaping_std", None)),
         })
     return json.dumps({"v": PAYLOAD_VERSION, "results": rows})
 
@@ -141,9 +147,15 @@ def decode_results(text: str) -> list[EvalResult]:
             episode_returns=np.asarray(r["episode_returns"], dtype=np.float64),
             steps_to_threshold=r["steps_to_threshold"],
             final_mean_length=float(r["final_mean_length"]),
+            shaping_mean=_optional_float(r.get("shaping_mean")),
+            shaping_std=_optional_float(r.get("shaping_std")),
         )
         for r in data["results"]
     ]
+
+
+def _optional_float(value: Any) -> float | None:
+    return None if value is None else float(value)
 
 
 def split_batches(n_jobs: int, *, workers: int, max_batch: int) -> list[range]:

@@ -5,11 +5,14 @@ split_batches`) and sent to a :class:`concurrent.futures.ProcessPoolExecutor` st
 ``spawn`` context (no fork of a process that holds torch's thread pools). The pool lives across
 generations, so the workers import torch once. If a worker dies mid-task the pool breaks; the
 batches that had not come back are sent again to a fresh pool, up to ``max_retries`` times.
+On Linux the workers die with the driver, even one killed with SIGKILL
+(:func:`~symreward.backends.worker.die_with_parent`).
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -63,9 +66,12 @@ class ProcessEvaluator:
         training); otherwise the first :meth:`train` does."""
         if self._pool is not None:
             return
+        # spawn's workers are this process's children; forkserver's are the server's, which
+        # itself exits with this process, so only spawn's parent can be checked by pid
+        parent = os.getpid() if self.context == "spawn" else None
         self._pool = ProcessPoolExecutor(
             max_workers=self.workers, mp_context=multiprocessing.get_context(self.context),
-            initializer=init_worker, initargs=(self.spec.get("trainer") == "rl",),
+            initializer=init_worker, initargs=(self.spec.get("trainer") == "rl", parent),
         )
         try:
             # a spawn pool starts a process per submit while none is idle: one ping each

@@ -8,12 +8,18 @@ lost or counted twice, and a generation interrupted for good is simply trained a
 ``--resume``.
 
 Workers import ``symreward`` themselves: on a cluster, install the same version on every node.
-``ray`` is an optional dependency (``pip install 'symreward[ray]'``).
+``ray`` is an optional dependency (``pip install 'symreward[ray]'``, which includes
+``ray[client]`` for ``ray://`` addresses). Before joining a cluster at ``host:port`` or
+``ray://host:port`` the driver checks that something answers there, so an unreachable address
+fails with "no Ray cluster at ADDRESS" rather than Ray's message about token authentication.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import socket
+import urllib.parse
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -21,7 +27,10 @@ from symreward.backends.errors import BackendError
 from symreward.backends.payload import EvalResult, assemble, batch_tasks, decode_results
 from symreward.backends.worker import train_batch
 
-__all__ = ["RayEvaluator", "import_ray"]
+__all__ = ["RayEvaluator", "import_ray", "check_address"]
+
+_CONNECT_TIMEOUT_S = 5.0
+_CLIENT_PREFIX = "ray://"
 
 
 def import_ray() -> Any:
@@ -37,6 +46,44 @@ def import_ray() -> Any:
             "backend 'ray' needs the ray package: pip install 'symreward[ray]' (or 'ray>=2.9')"
         ) from None
     return ray
+
+
+def _endpoint(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of ``host:port`` or ``ray://host:port``; None for ``auto`` and the like."""
+    parts = urllib.parse.urlsplit("//" + address.removeprefix(_CLIENT_PREFIX))
+    try:
+        port = parts.port
+    except ValueError:  # not a number or out of range: left to ray.init to reject
+        return None
+    if not parts.hostname or port is None:
+        return None
+    return parts.hostname, port
+
+
+def check_address(address: str) -> None:
+    """Refuse a cluster address that cannot work before Ray is asked: a ``ray://`` address
+    without Ray Client's dependencies, or a ``host:port`` where nothing accepts a connection.
+
+    Raises:
+        BackendError: naming the address and what to do.
+    """
+    if address.startswith(_CLIENT_PREFIX) and importlib.util.find_spec("grpc") is None:
+        raise BackendError(
+            f"the Ray address {address!r} uses Ray Client, which needs ray[client]: "
+            "pip install 'symreward[ray]' (it includes ray[client]) or pip install 'ray[client]'"
+        )
+    endpoint = _endpoint(address)
+    if endpoint is None:
+        return
+    try:
+        with socket.create_connection(endpoint, timeout=_CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise BackendError(
+            f"no Ray cluster at {address!r}: nothing answers on {endpoint[0]}:{endpoint[1]} "
+            f"({exc.strerror or exc}); start one with 'ray start --head', or fix the address "
+            "(--ray-address, training.ray_address or $RAY_ADDRESS)"
+        ) from None
 
 
 class RayEvaluator:
@@ -86,7 +133,9 @@ class RayEvaluator:
         if not ray.is_initialized():
             joining = bool(self.address or os.environ.get("RAY_ADDRESS"))
             kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "warning"}
-            if not joining and self.workers:
+            if joining:
+                check_address(self.address or os.environ["RAY_ADDRESS"])
+            elif self.workers:
                 kwargs["num_cpus"] = self.workers
             try:
                 ray.init(address=self.address or None, **kwargs)

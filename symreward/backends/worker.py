@@ -5,20 +5,48 @@ Importing this module is cheap (no torch); the trainer is imported on the first 
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
+import sys
 from typing import Any
 
 from symreward.backends.payload import decode_task, encode_results
 
-__all__ = ["train_batch", "init_worker", "ping"]
+__all__ = ["train_batch", "init_worker", "die_with_parent", "ping"]
 
 
-def init_worker(preload_training: bool = False) -> None:
-    """Set up a local worker process: one torch intra-op thread (two are slower on the shared
-    cores measured here; training also runs with ``num_threads=1``), Ctrl-C left to the driver,
-    which stops the pool itself, and with ``preload_training`` torch and the trainer imported
-    now rather than in the first task."""
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """Linux: have the kernel SIGKILL this process when its parent exits (``prctl(
+    PR_SET_PDEATHSIG)``), so a driver killed outright leaves no orphaned workers holding memory.
+    The parent may have died before the call took effect; if ``getppid()`` is no longer
+    ``parent_pid`` this process exits now. Elsewhere (not Linux) nothing happens.
+
+    The signal follows the *thread* that started the process: start workers from a thread that
+    lives as long as they should (the driver's main thread does).
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    args = (ctypes.c_ulong(int(signal.SIGKILL)), ctypes.c_ulong(0), ctypes.c_ulong(0),
+            ctypes.c_ulong(0))
+    if libc.prctl(_PR_SET_PDEATHSIG, *args) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, f"prctl(PR_SET_PDEATHSIG) failed: {os.strerror(err)}")
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)  # orphaned already: nobody will read this worker's results
+
+
+def init_worker(preload_training: bool = False, parent_pid: int | None = None) -> None:
+    """Set up a local worker process: killed with its parent (:func:`die_with_parent`; the
+    driver passes its pid as ``parent_pid``), one torch intra-op thread (two are slower on the
+    shared cores measured here; training also runs with ``num_threads=1``), Ctrl-C left to the
+    driver, which stops the pool itself, and with ``preload_training`` torch and the trainer
+    imported now rather than in the first task."""
+    die_with_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -85,5 +113,6 @@ def _train_rl(spec: dict[str, Any], jobs: list[Any]) -> list[Any]:
         algo=algo, rl_config=rl_config, env_params=CartPoleParams(**spec["env"]),
         clip=None if clip is None else (float(clip[0]), float(clip[1])),
         device=str(spec.get("device", "cpu")), max_batch=max(1, len(jobs)),
+        mode=str(spec.get("mode", "additive")),
     )
     return evaluator.train(jobs)

@@ -35,12 +35,17 @@ def _parse_agents(text: str) -> list[int]:
 @click.option("--implementation", type=click.Choice(["auto", "torch"]), default="auto",
               show_default=True, help="auto: fused C kernels where they build; torch: the "
               "reference torch implementation (to compare).")
+@click.option("--eval-agents", type=click.IntRange(min=0), default=20, show_default=True,
+              help="Population size at which to measure the periodic greedy evaluation's "
+                   "overhead (every 5,120 steps, 5 episodes); 0 skips it.")
 def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algos: tuple[str, ...],
-          device: str, precision: str, implementation: str) -> None:
+          device: str, precision: str, implementation: str, eval_agents: int) -> None:
     """Measure PPO and DQN training throughput (env-steps/s summed over agents, updates included),
     the fp32 GEMM rate, FLOPs per env-step, and each rate as a fraction of the ceiling
     (GEMM rate / FLOPs per env-step). The GEMM rate is the best of timings taken before every
-    measurement and at the end (the machine's peak, whatever else it was doing)."""
+    measurement and at the end (the machine's peak, whatever else it was doing). Then the
+    periodic greedy evaluation's cost: training env-steps/s with it off and on, and the worst
+    case (every evaluation episode lasting 500 steps) as a share of the training time."""
     agents = _parse_agents(agents_text)
     import torch
 
@@ -59,7 +64,8 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
                        err=True)
 
     result = run_bench(agents=agents, steps=steps, repeats=repeats, algos=algos, device=device,
-                       on_result=show, precision=precision, implementation=implementation)
+                       on_result=show, precision=precision, implementation=implementation,
+                       eval_agents=eval_agents)
     result["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
                          "torch": torch.__version__, "threads": torch.get_num_threads(),
                          "device": device}
@@ -80,3 +86,9 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
     for algo in algos:
         click.echo(f"{algo}: {c[algo]['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "
                    f"{c[algo]['env_steps_per_s']:,.0f} env-steps/s")
+    for algo, e in result.get("eval_overhead", {}).items():
+        click.echo(f"{algo} eval (K={e['agents']}, {e['episodes']} episodes every {e['every']:,} "
+                   f"steps): {e['env_steps_per_s_off']:,.0f} env-steps/s off, "
+                   f"{e['env_steps_per_s_on']:,.0f} on ({e['measured_overhead']:+.1%}); "
+                   f"worst case, 500-step episodes: {e['full_length_eval_s'] * 1e3:.1f} ms per "
+                   f"evaluation = {e['full_length_overhead']:.1%} of training time")

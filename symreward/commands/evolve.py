@@ -30,7 +30,11 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
                      help="Where candidates train (training.backend; results are the same)."),
         click.option("--workers", type=click.IntRange(min=0), default=None,
                      help="Worker processes or Ray batches per generation; 0 = one per CPU "
-                          "(training.workers)."),
+                          "(training.workers). Local workers are at most the usable CPUs "
+                          "unless --force-workers."),
+        click.option("--force-workers", is_flag=True, default=None,
+                     help="Allow more local workers than usable CPUs (training.workers_force); "
+                          "the run must still fit in memory."),
         click.option("--ray-address", default=None, metavar="ADDR",
                      help="Ray cluster to join, e.g. auto or ray://host:10001 "
                           "(training.ray_address; default: $RAY_ADDRESS or a local Ray)."),
@@ -61,6 +65,7 @@ def _resolve(params: dict[str, Any]) -> Any:
         "search.seed_exprs": list(params["seed_exprs"]) or None,
         "training.backend": params["backend"],
         "training.workers": params["workers"],
+        "training.workers_force": params["force_workers"],
         "training.ray_address": params["ray_address"],
     }
     try:

@@ -10,7 +10,8 @@ import click
 
 @click.group("experiment")
 def experiment() -> None:
-    """The thesis's experiments A1-A4, B and C, defined as data shipped with the package."""
+    """The thesis's experiments A1-A4, B and C, and the fitness-validity experiment V, defined
+    as data shipped with the package."""
 
 
 @experiment.command("list")
@@ -47,8 +48,12 @@ def show_cmd(name: str, scale: float) -> None:
         click.echo(f"#   {kind:<7} {group}")
     for c in run.config_settings():
         click.echo(f"#   {c.group}: " + ", ".join(f"{k}={v}" for k, v in c.settings.items()))
-    if run.kind == "approaches":
+    if run.kind in ("approaches", "validity") and run.search:
         click.echo("#   search: " + ", ".join(f"{k}={v}" for k, v in run.search.items()))
+    if run.kind == "validity":
+        click.echo(f"#   candidates: {run.candidates} of a pool of {run.pool_population}; fitness "
+                   f"settings: {', '.join(run.schedules)} x {', '.join(map(str, run.fitness_steps))}"
+                   " steps")
     if run.final_steps:
         click.echo(f"#   final training: {run.final_seeds} seeds x {run.final_steps} steps")
 
@@ -63,20 +68,25 @@ def show_cmd(name: str, scale: float) -> None:
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override a search config key in every search, e.g. training.phases=20.")
 @click.option("--final-steps", type=click.IntRange(min=1), default=None,
-              help="B and C: env steps of each final training (default: the definition's, scaled).")
+              help="B, C and V: env steps of each final training (default: the definition's, "
+                   "scaled).")
 @click.option("--final-seeds", type=click.IntRange(min=1), default=None,
-              help="B and C: seeds of each final training (default: the definition's, scaled).")
+              help="B, C and V: seeds of each final training (default: the definition's, scaled).")
+@click.option("--candidates-from", default=None, metavar="GROUP",
+              help="V only: take the candidates from this stored search group (e.g. "
+                   "B/{algo}/search-random; {algo} is replaced per algorithm) instead of V's "
+                   "own random pool.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end.")
 def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
             overrides: tuple[str, ...], final_steps: int | None, final_seeds: int | None,
-            as_json: bool) -> None:
-    """Run experiment NAME (A1, A2, A3, A4, B, C) or 'all' into one store."""
+            candidates_from: str | None, as_json: bool) -> None:
+    """Run experiment NAME (A1, A2, A3, A4, B, C, V) or 'all' into one store."""
     import torch
 
     from symreward.config import ConfigError
     from symreward.experiments import (
         ExperimentContext, ExperimentError, experiment_names, load_experiment, run_experiment, scaled,
-        with_final_training,
+        with_candidates_from, with_final_training,
     )
     from symreward.expr import ExprError, parse_expr
 
@@ -85,6 +95,10 @@ def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
         names = experiment_names() if name.lower() == "all" else [load_experiment(name).name]
         plans = [with_final_training(scaled(load_experiment(n), scale), steps=final_steps,
                                      seeds=final_seeds) for n in names]
+        if candidates_from is not None:
+            if name.lower() == "all":
+                raise ExperimentError("--candidates-from is for experiment V, not 'all'")
+            plans = [with_candidates_from(p, candidates_from) for p in plans]
         if expr is not None:
             parse_expr(expr)
     except (ExperimentError, ExprError) as exc:

@@ -8,6 +8,7 @@ plug in after :func:`run_training`, which returns everything a run needs to be r
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -20,26 +21,34 @@ __all__ = ["train", "parse_seeds", "resolve_shaping", "run_training", "TrainRun"
            "store_run"]
 
 MAX_SEEDS = 4096
+MAX_TRAIN_SEED = 2**63 - 1
+"""Largest ``--seeds`` value: SQLite's INTEGER (where ``--db`` stores the seeds) and torch's
+int64 tensors hold at most ``2**63 - 1``; an agent's random streams use all 64 bits."""
+_SEED_PART = re.compile(r"([0-9]{1,19})(?:-([0-9]{1,19}))?")
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'0-19', '3', '0,2,5-7' -> sorted unique list of non-negative seeds.
+    """'0-19', '3', '0,2,5-7' -> sorted unique list of seeds in [0, MAX_TRAIN_SEED].
 
     Raises:
-        ValueError: malformed text, a descending range, or more than MAX_SEEDS seeds.
+        ValueError: malformed text, a descending range, a seed over MAX_TRAIN_SEED, or more
+            than MAX_SEEDS seeds.
     """
     seeds: set[int] = set()
     parts = [p.strip() for p in text.split(",")]
     if not text.strip() or any(not p for p in parts):
         raise ValueError(f"bad seed range {text!r}: use e.g. '0-19', '7' or '0,3,10-12'")
     for part in parts:
-        lo_s, sep, hi_s = part.partition("-")
-        try:
-            lo = int(lo_s)
-            hi = int(hi_s) if sep else lo
-        except ValueError:
-            raise ValueError(f"bad seed range {text!r}: {part!r} is not N or N-M with integers >= 0") from None
-        if lo < 0 or hi < lo:
+        match = _SEED_PART.fullmatch(part)
+        if match is None:
+            raise ValueError(f"bad seed range {text!r}: {part!r} is not N or N-M with integers "
+                             f"in [0, {MAX_TRAIN_SEED}]")
+        lo = int(match[1])
+        hi = int(match[2]) if match[2] is not None else lo
+        if hi > MAX_TRAIN_SEED:
+            raise ValueError(f"bad seed range {text!r}: seeds must be at most {MAX_TRAIN_SEED} "
+                             "(2**63 - 1)")
+        if hi < lo:
             raise ValueError(f"bad seed range {text!r}: {part!r} must be N-M with 0 <= N <= M")
         if hi - lo + 1 + len(seeds) > MAX_SEEDS:
             raise ValueError(f"bad seed range {text!r}: more than {MAX_SEEDS} seeds")
@@ -78,35 +87,74 @@ class TrainRun:
     wall_time_s: float
     versions: dict[str, str] = field(default_factory=dict)
     implementation: dict[str, str] = field(default_factory=dict)
+    shaping_mode: str = "additive"
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: run description plus per-seed figures."""
         seeds = [{"seed": r.seed, "steps_to_threshold": r.steps_to_threshold,
-                  "final_mean_length": r.final_mean_length, "episodes": int(r.episode_lengths.size)}
+                  "final_mean_length": r.final_mean_length, "episodes": int(r.episode_lengths.size),
+                  "shaping_mean": getattr(r, "shaping_mean", None),
+                  "shaping_std": getattr(r, "shaping_std", None), **_convergence_of(r)}
                  for r in self.results]
         solved = sum(r.steps_to_threshold is not None for r in self.results)
         return {"algo": self.algo, "env": self.env, "shaping": self.shaping,
                 "shaping_clip": list(self.shaping_clip) if self.shaping_clip else None,
+                "shaping_mode": self.shaping_mode,
                 "device": self.device, "total_steps": self.results[0].total_steps if self.results else 0,
                 "num_seeds": len(self.results), "solved": solved,
                 "wall_time_s": round(self.wall_time_s, 3), "implementation": self.implementation,
                 "env_steps_per_s": (sum(r.total_steps for r in self.results) / self.wall_time_s
                                     if self.wall_time_s > 0 else None),
+                "eval": self.config.get("eval"), "floors": self.floors(),
+                "solved_by_metric": {m: sum(s[_METRIC_KEYS[m]] is not None for s in seeds)
+                                     for m in self.floors()},
                 "seeds": seeds}
+
+    def floors(self) -> dict[str, int | None]:
+        """Each convergence metric's floor, the smallest step it can register (eval: the first
+        evaluation step; absent without evaluation). See :mod:`symreward.convergence`."""
+        from symreward.convergence import SHORT_WINDOW, WINDOW, window_floor, window_metric
+
+        envs = int(self.config.get("num_envs", 1))
+        out = {window_metric(w): window_floor(w, num_envs=envs) for w in (WINDOW, SHORT_WINDOW)}
+        curves = [r.eval_curve for r in self.results if getattr(r, "eval_curve", None) is not None]
+        if curves:
+            firsts = [int(c.steps[0]) for c in curves if c.steps.size]
+            out["eval"] = min(firsts) if firsts else None
+        return out
+
+
+#: Per-seed summary key of each convergence metric's steps to threshold.
+_METRIC_KEYS = {"trailing-100": "steps_to_threshold", "trailing-10": "steps_to_threshold_short",
+                "eval": "eval_steps_to_threshold"}
+
+
+def _convergence_of(result: Any) -> dict[str, Any]:
+    """A result's short-window and evaluation metrics and its last evaluation's mean length
+    (None where there was no evaluation)."""
+    curve = getattr(result, "eval_curve", None)
+    last = (float(curve.mean_lengths[-1]) if curve is not None and curve.steps.size else None)
+    return {"steps_to_threshold_short": result.steps_to_threshold_short,
+            "eval_steps_to_threshold": result.eval_steps_to_threshold,
+            "final_eval_mean_length": last}
 
 
 def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, seeds: list[int],
                  steps: int, device: str = "cpu", shaping_clip: tuple[float, float] | None = None,
-                 progress: Any = None) -> TrainRun:
-    """Train ``seeds`` as one population (library call behind the command)."""
+                 progress: Any = None, shaping_mode: str = "additive",
+                 eval_config: Any = None) -> TrainRun:
+    """Train ``seeds`` as one population (library call behind the command). ``shaping_mode``:
+    ``additive`` or ``potential`` (see :class:`symreward.rl.Shaping`). ``eval_config``: the
+    periodic greedy evaluation (:class:`symreward.rl.EvalConfig`; None: none)."""
     from symreward.envs import resolve_env
     from symreward.provenance import package_versions
     from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping, config_to_dict, train_population
     from symreward.rl.fused import describe_implementation
 
     canonical, params = resolve_env(env)
-    config = PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
-    shaping = Shaping(tree=shaping_tree, clip=shaping_clip)
+    rl_cls = PPOConfig if algo == "ppo" else DQNConfig
+    config = rl_cls(total_timesteps=steps, eval=eval_config)
+    shaping = Shaping(tree=shaping_tree, clip=shaping_clip, mode=shaping_mode)
     agents = [AgentSpec(seed=s, shaping=shaping, env=params) for s in seeds]
     start = time.perf_counter()
     results = train_population(algo, agents, config=config, device=device, progress=progress)
@@ -115,7 +163,8 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
                     shaping_clip=shaping_clip, seeds=list(seeds), device=device,
                     config=config_to_dict(config), results=results, wall_time_s=wall,
                     versions=package_versions(),
-                    implementation=describe_implementation(device, config.precision))
+                    implementation=describe_implementation(device, config.precision),
+                    shaping_mode=shaping_mode)
 
 
 def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
@@ -126,7 +175,7 @@ def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
     files = []
     meta = {"command": "train", "algo": run.algo, "env": run.env, "env_params": run.env_params,
             "shaping": run.shaping, "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
-            "seeds": run.seeds, "device": run.device, "config": run.config, "versions": run.versions,
+            "shaping_mode": run.shaping_mode, "seeds": run.seeds, "device": run.device, "config": run.config, "versions": run.versions,
             "implementation": run.implementation, "wall_time_s": run.wall_time_s,
             "argv": sys.argv[1:]}
     p = out / "config.json"
@@ -142,6 +191,10 @@ def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
         arrays[f"seed{r.seed}_episode_returns"] = r.episode_returns
         for name, values in r.update_metrics.items():
             arrays[f"seed{r.seed}_metric_{name}"] = np.asarray(values)
+        if getattr(r, "eval_curve", None) is not None:
+            arrays[f"seed{r.seed}_eval_steps"] = r.eval_curve.steps
+            arrays[f"seed{r.seed}_eval_lengths"] = r.eval_curve.lengths
+            arrays[f"seed{r.seed}_eval_returns"] = r.eval_curve.returns
     p = out / "curves.npz"
     np.savez_compressed(p, **arrays)
     files.append(p)
@@ -152,6 +205,17 @@ def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
             for i, (s, n, g) in enumerate(zip(r.episode_end_steps, r.episode_lengths, r.episode_returns)):
                 fh.write(f"{r.seed},{i},{int(s)},{int(n)},{float(g):.6g}\n")
     files.append(p)
+    if any(getattr(r, "eval_curve", None) is not None for r in run.results):
+        p = out / "eval.csv"
+        with p.open("w") as fh:
+            fh.write("seed,step,episode,length,return\n")
+            for r in run.results:
+                c = r.eval_curve
+                for i, step in enumerate(c.steps):
+                    for j in range(c.lengths.shape[1]):
+                        fh.write(f"{r.seed},{int(step)},{j},{int(c.lengths[i, j])},"
+                                 f"{float(c.returns[i, j]):.6g}\n")
+        files.append(p)
     p = out / "updates.csv"
     with p.open("w") as fh:
         names = [k for k in (run.results[0].update_metrics if run.results else {}) if k != "step"]
@@ -166,16 +230,28 @@ def write_run_dir(run: TrainRun, out: Path) -> list[Path]:
 
 
 def _check_db(path: Path) -> None:
-    """Refuse a --db that is not a symreward store (or cannot be created) before training."""
+    """Refuse, before training, a --db that is not a symreward store, cannot be written (read-only,
+    corrupt) or cannot be created: it is opened as the write after training opens it."""
     from symreward.store import Store, StoreError
 
     try:
         if path.exists():
-            Store.inspect(path)
-        elif not path.parent.is_dir():
-            raise StoreError(f"cannot create {str(path)!r}: directory {str(path.parent)!r} does not exist")
+            Store.open(path).close()
+        else:
+            Store.check_can_create(path)
     except StoreError as exc:
         raise click.BadParameter(str(exc), param_hint="--db") from None
+
+
+def _store_or_refuse(run: TrainRun, path: Path, group_label: str) -> int:
+    """:func:`store_run`, a store fault reported as one ``--db`` error line (nothing is reported
+    as stored unless its transaction committed)."""
+    from symreward.store import StoreError
+
+    try:
+        return store_run(run, path, group_label)
+    except StoreError as exc:
+        raise click.BadParameter(f"{exc}; this training was not stored", param_hint="--db") from None
 
 
 def store_run(run: TrainRun, path: Path, group_label: str) -> int:
@@ -185,11 +261,44 @@ def store_run(run: TrainRun, path: Path, group_label: str) -> int:
     config = {"command": "train", "algo": run.algo, "env": run.env, "env_params": run.env_params,
               "shaping": run.shaping,
               "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
+              "shaping_mode": run.shaping_mode,
               "seeds": run.seeds, "device": run.device, "config": run.config}
     with Store.open(path, create=True) as store:
         return store.record_trainings(group_label=group_label, algo=run.algo, env=run.env,
                                       config=config, shaping=run.shaping, results=run.results,
                                       seed=run.seeds[0] if run.seeds else 0)
+
+
+def _eval_config(every: int, episodes: int) -> Any:
+    """``--eval-every`` / ``--eval-episodes`` as an EvalConfig (None: ``--eval-every 0``)."""
+    from symreward.rl.config import EvalConfig
+
+    return EvalConfig(every=every, episodes=episodes) if every > 0 else None
+
+
+def _echo_seed_table(summary: dict[str, Any], *, shaped: bool) -> None:
+    """One line per seed: steps to 475 under each convergence metric, final mean lengths and,
+    with shaping, the shaping term's mean and std."""
+    with_eval = "eval" in summary["floors"]
+    head = f"{'seed':>6}  {'trailing-100':>12}  {'trailing-10':>11}"
+    head += f"  {'eval':>8}" if with_eval else ""
+    head += f"  {'final_mean_length':>17}" + (f"  {'final_eval':>10}" if with_eval else "")
+    head += f"  {'shaping mean':>12}  {'shaping std':>11}" if shaped else ""
+    click.echo(head)
+
+    def step(value: int | None, width: int) -> str:
+        return f"{'-' if value is None else value:>{width}}"
+
+    for s in summary["seeds"]:
+        line = (f"{s['seed']:>6}  {step(s['steps_to_threshold'], 12)}  "
+                f"{step(s['steps_to_threshold_short'], 11)}")
+        line += f"  {step(s['eval_steps_to_threshold'], 8)}" if with_eval else ""
+        line += f"  {s['final_mean_length']:>17.1f}"
+        if with_eval:
+            last = s["final_eval_mean_length"]
+            line += f"  {'-' if last is None else f'{last:.1f}':>10}"
+        line += f"  {s['shaping_mean']:>12.4g}  {s['shaping_std']:>11.4g}" if shaped else ""
+        click.echo(line)
 
 
 def _parse_clip(text: str | None) -> tuple[float, float] | None:
@@ -211,21 +320,30 @@ def _parse_clip(text: str | None) -> tuple[float, float] | None:
 @click.option("--shaping", "shaping_text", default="none", show_default=True,
               help="'none', 'manual' (the thesis's hand-made function) or an expression (prefix or infix).")
 @click.option("--shaping-clip", "clip_text", default=None, metavar="LOW,HIGH",
-              help="Clip the shaping term to [LOW, HIGH].")
+              help="Clip the shaping function to [LOW, HIGH].")
+@click.option("--shaping-mode", type=click.Choice(["additive", "potential"]), default="additive",
+              show_default=True,
+              help="additive: reward + f(s'); potential: reward + gamma*f(s') - f(s), f(terminal) = 0 "
+                   "(Ng et al. 1999). A constant --shaping (e.g. -0.8) is the reward-scale control.")
 @click.option("--steps", type=click.IntRange(min=1), default=500_000, show_default=True,
               help="Env steps per seed.")
-@click.option("--seeds", "seeds_text", default="0-19", show_default=True, help="e.g. 0-19 or 0,3,7-9.")
+@click.option("--seeds", "seeds_text", default="0-19", show_default=True,
+              help="e.g. 0-19 or 0,3,7-9 (0 .. 2**63 - 1, at most 4096 seeds).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory for curves (npz, CSV), summary and resolved config (JSON).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
-@click.option("--device", default="cpu", show_default=True, help="torch device: cpu or cuda.")
+@click.option("--device", default="cpu", show_default=True, help="torch device: cpu, cuda or cuda:N.")
+@click.option("--eval-every", type=click.IntRange(min=0), default=5120, show_default=True,
+              help="Greedy evaluation of every seed's policy every N env steps (0 = off).")
+@click.option("--eval-episodes", type=click.IntRange(min=1), default=5, show_default=True,
+              help="Episodes per greedy evaluation (own seeded envs, unshaped).")
 @click.option("--db", "db_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="SQLite study store to add this run to (created if missing).")
 @click.option("--group", "group_label", default="default", show_default=True,
               help="Group label of the run in --db, e.g. 'B/none' or 'C/HighGravity/shaped'.")
-def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, steps: int,
-          seeds_text: str, out_dir: Path | None, as_json: bool, device: str,
-          db_path: Path | None, group_label: str) -> None:
+def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, shaping_mode: str,
+          steps: int, seeds_text: str, out_dir: Path | None, as_json: bool, device: str,
+          eval_every: int, eval_episodes: int, db_path: Path | None, group_label: str) -> None:
     """Train agents for several seeds at once (one population batch) and report per seed."""
     try:
         seeds = parse_seeds(seeds_text)
@@ -245,14 +363,14 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, st
     clip = _parse_clip(clip_text)
     if db_path is not None:
         _check_db(db_path)
+    from symreward.backends.resources import check_device
+
+    try:
+        check_device(device)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--device") from None
     import torch
 
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
-    try:
-        torch.device(device)
-    except RuntimeError as exc:
-        raise click.BadParameter(str(exc), param_hint="--device") from None
     torch.set_num_threads(1)
     min_steps = 512 if algo == "ppo" else 1
     if steps < min_steps:
@@ -270,7 +388,9 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, st
 
     try:
         run = run_training(algo=algo, env=env_name, shaping_tree=tree, shaping_label=label, seeds=seeds,
-                           steps=steps, device=device, shaping_clip=clip, progress=progress)
+                           steps=steps, device=device, shaping_clip=clip, progress=progress,
+                           shaping_mode=shaping_mode, eval_config=_eval_config(eval_every,
+                                                                               eval_episodes))
     finally:
         bar.close()
     summary = run.summary()
@@ -278,17 +398,19 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, st
         write_run_dir(run, out_dir)
         summary["out"] = str(out_dir)
     if db_path is not None:
-        summary["db"], summary["db_run_id"] = str(db_path), store_run(run, db_path, group_label)
+        summary["db"], summary["db_run_id"] = str(db_path), _store_or_refuse(run, db_path, group_label)
     if as_json:
         click.echo(json.dumps(summary))
         return
-    click.echo(f"{algo} on {run.env}, shaping {label}, {summary['total_steps']} steps per seed, "
+    mode = f" ({shaping_mode})" if tree is not None and shaping_mode != "additive" else ""
+    click.echo(f"{algo} on {run.env}, shaping {label}{mode}, {summary['total_steps']} steps per seed, "
                f"{len(seeds)} seeds in {run.wall_time_s:.1f} s")
-    click.echo(f"{'seed':>6}  {'steps_to_475':>12}  {'final_mean_length':>17}")
-    for s in summary["seeds"]:
-        stt = "-" if s["steps_to_threshold"] is None else str(s["steps_to_threshold"])
-        click.echo(f"{s['seed']:>6}  {stt:>12}  {s['final_mean_length']:>17.1f}")
+    shaped = tree is not None
+    _echo_seed_table(summary, shaped=shaped)
     click.echo(f"solved (100-episode mean >= 475): {summary['solved']}/{len(seeds)}")
+    floors = ", ".join(f"{m} {f}" for m, f in summary["floors"].items() if f is not None)
+    click.echo(f"steps to 475 by metric ({', '.join(summary['floors'])}); floors (the earliest "
+               f"step each can register): {floors}")
     if out_dir is not None:
         click.echo(f"wrote {out_dir}")
     if db_path is not None:

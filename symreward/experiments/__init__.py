@@ -1,4 +1,5 @@
-"""The thesis's experiments A1-A4, B and C as data (TOML shipped with the package) and their runner."""
+"""The thesis's experiments A1-A4, B and C, and the fitness-validity experiment V, as data
+(TOML shipped with the package) and their runner."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from symreward.experiments.definitions import (
     experiment_names,
     load_experiment,
     scaled,
+    with_candidates_from,
     with_final_training,
 )
 from symreward.experiments.runner import ExperimentContext, planned_groups, run_experiment
@@ -23,5 +25,6 @@ __all__ = [
     "planned_groups",
     "run_experiment",
     "scaled",
+    "with_candidates_from",
     "with_final_training",
 ]

@@ -5,8 +5,15 @@ Three kinds:
 * ``grid`` (A1-A4): several GP configurations (one group each) under one fixed evaluation budget
   ``population x generations x runs``; the store's groups are the configurations.
 * ``approaches`` (B): per algorithm, an evolution run and a random search with the same budget,
-  then none / manual / random-best / evolved-best shaping retrained from scratch over many seeds.
+  then none / manual / random-best / evolved-best shaping retrained from scratch over many seeds,
+  and constant controls (``random_const``, ``evolved_const``: the best function's recorded mean
+  shaping term as a constant) that separate reward scale from shaping.
 * ``transfer`` (C): one evolved function and no shaping on the base env and every variant.
+* ``validity`` (V): does the fitness predict the final training's result? Per algorithm, a
+  pool of trees (a random search, or an existing group's trees), ``candidates`` of them chosen
+  evenly over the pool's fitness, their fitness under every ``schedules`` x ``fitness_steps``
+  setting, and each trained for ``final_steps`` on ``final_seeds`` seeds
+  (:mod:`symreward.experiments.validity`, :mod:`analysis.validity`).
 
 ``scale`` keeps an experiment's design and shrinks its budget (see :func:`scaled`).
 """
@@ -31,6 +38,8 @@ __all__ = [
     "MIN_POPULATION",
     "MIN_FINAL_STEPS",
     "MIN_FINAL_SEEDS",
+    "MIN_CANDIDATES",
+    "with_candidates_from",
 ]
 
 #: Lower bounds that ``scale`` never goes below (a GP population needs a tournament to choose
@@ -38,9 +47,16 @@ __all__ = [
 MIN_POPULATION = 4
 MIN_FINAL_STEPS = 10 * 512
 MIN_FINAL_SEEDS = 5
+#: V needs a few candidates for a rank correlation to mean anything.
+MIN_CANDIDATES = 4
+#: The shortest fitness run ``scale`` makes for V: one 512-step PPO phase.
+_MIN_FITNESS_STEPS = 512
 
-Kind = Literal["grid", "approaches", "transfer"]
-_KINDS = ("grid", "approaches", "transfer")
+Kind = Literal["grid", "approaches", "transfer", "validity"]
+_KINDS = ("grid", "approaches", "transfer", "validity")
+_SCHEDULES = ("final", "compressed")
+#: B's arms: the four approaches and the constant controls of the two searched functions.
+APPROACHES = ("none", "manual", "random", "evolved", "random_const", "evolved_const")
 
 
 class ExperimentError(ValueError):
@@ -81,6 +97,11 @@ class Experiment:
     thesis_expr: str = ""
     final_steps: int = 0
     final_seeds: int = 0
+    candidates: int = 0
+    pool_population: int = 0
+    schedules: tuple[str, ...] = ()
+    fitness_steps: tuple[int, ...] = ()
+    candidates_from: str = ""
     source: str = ""
 
     def config_settings(self) -> list[GridConfig]:
@@ -89,7 +110,7 @@ class Experiment:
 
 
 def experiment_names() -> list[str]:
-    """Names of the shipped experiments, sorted (A1, A2, A3, A4, B, C)."""
+    """Names of the shipped experiments, sorted (A1, A2, A3, A4, B, C, V)."""
     files = resources.files(__package__)
     return sorted(p.name[: -len(".toml")] for p in files.iterdir() if p.name.endswith(".toml"))
 
@@ -135,6 +156,10 @@ def _parse(data: dict[str, Any], *, source: str) -> Experiment:
         thesis_expr=str(data.get("thesis_expr", "")),
         final_steps=int(data.get("final_steps", 0)),
         final_seeds=int(data.get("final_seeds", 0)),
+        candidates=int(data.get("candidates", 0)),
+        pool_population=int(data.get("pool_population", 0)),
+        schedules=tuple(data.get("schedules", ())),
+        fitness_steps=tuple(int(v) for v in data.get("fitness_steps", ())),
         source=source,
     )
     _check(exp)
@@ -166,8 +191,28 @@ def _check(exp: Experiment) -> None:
             raise ExperimentError(f"experiment {exp.name!r}: final_steps and final_seeds must be >= 1")
     if exp.kind == "approaches" and not (exp.algos and exp.approaches):
         raise ExperimentError(f"experiment {exp.name!r}: needs algos and approaches")
+    unknown = [a for a in exp.approaches if a not in APPROACHES]
+    if unknown:
+        raise ExperimentError(f"experiment {exp.name!r}: unknown approaches {unknown}; "
+                              f"known: {', '.join(APPROACHES)}")
     if exp.kind == "transfer" and not exp.variants:
         raise ExperimentError(f"experiment {exp.name!r}: needs variants")
+    if exp.kind == "validity":
+        _check_validity(exp)
+
+
+def _check_validity(exp: Experiment) -> None:
+    """V's own fields: algorithms, enough candidates, known schedules, positive budgets."""
+    if not exp.algos:
+        raise ExperimentError(f"experiment {exp.name!r}: needs algos")
+    if exp.candidates < MIN_CANDIDATES or exp.pool_population < exp.candidates:
+        raise ExperimentError(f"experiment {exp.name!r}: needs candidates >= {MIN_CANDIDATES} "
+                              "and pool_population >= candidates")
+    if not exp.schedules or any(s not in _SCHEDULES for s in exp.schedules):
+        raise ExperimentError(f"experiment {exp.name!r}: schedules must be some of "
+                              f"{', '.join(_SCHEDULES)}")
+    if not exp.fitness_steps or min(exp.fitness_steps) < 1:
+        raise ExperimentError(f"experiment {exp.name!r}: fitness_steps must be >= 1")
 
 
 def _evaluations(settings: Mapping[str, Any]) -> int:
@@ -192,7 +237,8 @@ def scaled(exp: Experiment, scale: float) -> Experiment:
 
     What shrinks: GP population sizes (so evaluations per configuration shrink by ``scale`` and
     the ratios between A1's population x generation designs are kept); B and C's final training
-    steps (rounded to whole 512-step PPO phases) and seed counts. Generations, run counts,
+    steps (rounded to whole 512-step PPO phases) and seed counts; V's candidates, pool and
+    fitness budgets as well (:func:`_scaled_validity`). Generations, run counts,
     probabilities and tournament sizes stay as designed. Floors: :data:`MIN_POPULATION`,
     :data:`MIN_FINAL_STEPS`, :data:`MIN_FINAL_SEEDS`.
 
@@ -212,6 +258,8 @@ def scaled(exp: Experiment, scale: float) -> Experiment:
 
     steps = max(MIN_FINAL_STEPS, round(exp.final_steps * scale / 512) * 512) if exp.final_steps else 0
     seeds = max(MIN_FINAL_SEEDS, round(exp.final_seeds * scale)) if exp.final_seeds else 0
+    if exp.kind == "validity":
+        return _scaled_validity(exp, scale, min(steps, exp.final_steps), min(seeds, exp.final_seeds))
     return dataclasses.replace(
         exp,
         base={},
@@ -223,9 +271,36 @@ def scaled(exp: Experiment, scale: float) -> Experiment:
     )
 
 
+def _scaled_validity(exp: Experiment, scale: float, steps: int, seeds: int) -> Experiment:
+    """V at ``scale``: candidates, pool, fitness budgets (whole 512-step phases, at least one)
+    and final training shrink; the final training stays at least as long as the longest
+    fitness run, which is its beginning."""
+    candidates = min(exp.candidates, max(MIN_CANDIDATES, round(exp.candidates * scale)))
+    pool = min(exp.pool_population, max(candidates, round(exp.pool_population * scale)))
+    budgets = tuple(dict.fromkeys(
+        max(_MIN_FITNESS_STEPS, round(s * scale / 512) * 512) for s in exp.fitness_steps))
+    return dataclasses.replace(exp, candidates=candidates, pool_population=pool,
+                               fitness_steps=budgets, final_steps=max(steps, *budgets),
+                               final_seeds=seeds)
+
+
+def with_candidates_from(exp: Experiment, group: str | None) -> Experiment:
+    """V with its candidates taken from the trees of an existing search group of the store
+    (``group``; ``{algo}`` in it is replaced by each algorithm) instead of its own pool.
+
+    Raises:
+        ExperimentError: ``group`` given for an experiment other than V.
+    """
+    if not group:
+        return exp
+    if exp.kind != "validity":
+        raise ExperimentError(f"--candidates-from is for experiment V, not {exp.name}")
+    return dataclasses.replace(exp, candidates_from=group)
+
+
 def with_final_training(exp: Experiment, *, steps: int | None = None,
                         seeds: int | None = None) -> Experiment:
-    """B and C with explicit final-training steps and/or seed counts (None keeps the value)."""
+    """B, C and V with explicit final-training steps and/or seed counts (None keeps the value)."""
     if exp.kind == "grid":
         return exp
     return dataclasses.replace(

@@ -5,8 +5,22 @@ Group labels (what ``symreward analyze`` compares):
 * A (grid): one group per configuration, e.g. ``A1-0``; evolution runs.
 * B: ``B/<algo>/search-evolve`` and ``B/<algo>/search-random`` (the searches), then one ``train``
   group per approach: ``B/<algo>/none``, ``B/<algo>/manual``, ``B/<algo>/random``,
-  ``B/<algo>/evolved``.
-* C: ``C/<variant>/shaped`` and ``C/<variant>/none`` (``train`` groups).
+  ``B/<algo>/evolved``, and the constant controls ``B/<algo>/random_const`` and
+  ``B/<algo>/evolved_const``.
+* C: ``C/<variant>/shaped`` and ``C/<variant>/none``, then the constant control
+  ``C/<variant>/shaped_const`` (``train`` groups).
+* V: ``V/<algo>/pool``, ``V/<algo>/fitness/<schedule>-<steps>``, ``V/<algo>/final`` and
+  ``V/<algo>/none`` (see :mod:`symreward.experiments.validity`).
+
+A *constant control* (``<arm>_const``) trains with the shaping replaced by a constant equal to
+the recorded mean of the function's shaping term: in B the mean over the fitness run of the
+search's best evaluation (its ``shaping_mean`` component, read from the store), in C the mean
+over the final trainings of the ``shaped`` arm on the same variant (read from the store). A
+function that beats no shaping but not its own constant gains by reward scale, not by what it
+says about the states. Constant arms are additive and unclipped; every other shaped arm trains
+with the search's ``training.shaping_mode`` and range clip, and the final trainings use the
+search's PPO/DQN hyperparameters, so a fitness run (``fitness.schedule = final``) is the start
+of the final training.
 
 Every stage commits as it finishes, so ``resume`` continues a killed experiment: finished
 stages are skipped (their stored config must match), a half-finished search resumes from its
@@ -47,6 +61,11 @@ class ExperimentContext:
     max_batch: int = 64
 
 
+#: Suffix of a constant-control arm: ``evolved_const`` controls ``evolved``.
+CONST_SUFFIX = "_const"
+_C_ARMS = ("shaped", "none")
+
+
 def planned_groups(exp: Experiment) -> list[tuple[str, str]]:
     """(kind, group label) of every stage, in run order. kind: evolve | random | train."""
     if exp.kind == "grid":
@@ -57,7 +76,12 @@ def planned_groups(exp: Experiment) -> list[tuple[str, str]]:
             out += [("evolve", f"B/{algo}/search-evolve"), ("random", f"B/{algo}/search-random")]
             out += [("train", f"B/{algo}/{a}") for a in exp.approaches]
         return out
-    return [("train", f"C/{v}/{arm}") for v in exp.variants for arm in ("shaped", "none")]
+    if exp.kind == "validity":
+        from symreward.experiments.validity import planned_validity_groups
+
+        return planned_validity_groups(exp)
+    out = [("train", f"C/{v}/{arm}") for v in exp.variants for arm in _C_ARMS]
+    return out + [("train", f"C/{v}/shaped{CONST_SUFFIX}") for v in exp.variants]
 
 
 def run_experiment(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
@@ -67,7 +91,18 @@ def run_experiment(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
         ExperimentError: a stage already stored without ``resume``, a stored config that differs,
             C without an expression.
         symreward.config.ConfigError: bad ``overrides``.
+        ExperimentError: also a fault of the store (read-only, disk full, corrupt), in one line.
     """
+    from symreward.store import StoreError
+
+    try:
+        return _run_stages(exp, ctx)
+    except StoreError as exc:
+        raise ExperimentError(str(exc)) from None
+
+
+def _run_stages(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
+    """What :func:`run_experiment` does, with store faults still as StoreError."""
     from symreward.store import Store
 
     _refuse_existing(exp, ctx)
@@ -78,6 +113,10 @@ def run_experiment(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
     elif exp.kind == "approaches":
         for algo in exp.algos:
             summary["stages"] += _approaches(exp, ctx, algo)
+    elif exp.kind == "validity":
+        from symreward.experiments.validity import run_validity
+
+        summary["stages"] += run_validity(exp, ctx)
     else:
         summary["stages"] += _transfer(exp, ctx)
     with Store.open(ctx.db) as store:
@@ -96,9 +135,10 @@ def _refuse_existing(exp: Experiment, ctx: ExperimentContext) -> None:
         if not ctx.db.parent.is_dir():
             raise ExperimentError(f"cannot create {str(ctx.db)!r}: its directory does not exist")
         return
+    with Store.open(ctx.db) as store:  # refuses a read-only, corrupt or foreign store up front
+        stored = {(r.kind, r.group_label) for r in store.runs()}
     if ctx.resume:
         return
-    stored = {(r.kind, r.group_label) for r in Store.inspect(ctx.db)}
     clash = [g for k, g in planned_groups(exp) if (k, g) in stored]
     if clash:
         raise ExperimentError(
@@ -107,15 +147,67 @@ def _refuse_existing(exp: Experiment, ctx: ExperimentContext) -> None:
         )
 
 
+@dataclasses.dataclass(frozen=True)
+class _Arm:
+    """One final-training arm: its group, env, shaping (prefix or None) and how the shaping is
+    applied. ``control_of``: for a constant control, the arm whose mean it carries."""
+
+    group: str
+    env: str
+    prefix: str | None
+    mode: str = "additive"
+    clip: tuple[float, float] | None = None
+    control_of: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Setup:
+    """How an experiment's final trainings train: the search's RL hyperparameters (as a
+    :class:`symreward.config.RunConfig`), its shaping mode and its range clip."""
+
+    cfg: Any
+    mode: str
+    clip: tuple[float, float] | None
+
+    @classmethod
+    def of(cls, cfg: Any) -> _Setup:
+        from symreward.search.evaluation import shaping_clip_of
+
+        return cls(cfg, cfg.training.shaping_mode, shaping_clip_of(cfg))
+
+    def arm(self, group: str, env: str, prefix: str | None) -> _Arm:
+        """A shaped (or, with prefix None, unshaped) arm trained like the search's candidates."""
+        if prefix is None:
+            return _Arm(group, env, None)
+        return _Arm(group, env, prefix, self.mode, self.clip)
+
+
+def _search_config(exp: Experiment, ctx: ExperimentContext, group: str,
+                   settings: Mapping[str, Any], *, echo: bool = True) -> Any:
+    """The RunConfig of one search stage. With a final training (B), ``training.final_steps`` is
+    its length, so the fitness runs are its beginning (at least the fitness run's own length:
+    a fitness run longer than a scaled-down final training keeps its own schedule)."""
+    from symreward.config import load_config
+
+    options = {**settings, "group": group, "training.max_batch": ctx.max_batch}
+    if not exp.final_steps:
+        return load_config(options=options, overrides=ctx.overrides)
+    plain = load_config(options={**options, "fitness.schedule": "compressed"},
+                        overrides=[o for o in ctx.overrides if not o.startswith("fitness.schedule")])
+    final = max(exp.final_steps, plain.training.total_timesteps)
+    if final != exp.final_steps and echo:
+        ctx.echo(f"[{exp.name}] {group}: the fitness run ({plain.training.total_timesteps} steps) "
+                 f"is longer than the final training ({exp.final_steps}); it keeps its own schedule")
+    return load_config(options={**options, "training.final_steps": final}, overrides=ctx.overrides)
+
+
 def _search(exp: Experiment, ctx: ExperimentContext, kind: str, group: str,
             settings: Mapping[str, Any]) -> dict[str, Any]:
     """One evolution or random search (all its runs) as one group."""
-    from symreward.config import load_config
     from symreward.search.loop import run_study
     from symreward.store import Store, StoreError
 
-    options = {**settings, "group": group, "training.max_batch": ctx.max_batch}
-    cfg = load_config(options=options, overrides=ctx.overrides)
+    cfg = _search_config(exp, ctx, group, settings)
     started = ctx.db.exists() and any(
         r.kind == kind and r.group_label == group for r in Store.inspect(ctx.db)
     )
@@ -132,7 +224,9 @@ def _search(exp: Experiment, ctx: ExperimentContext, kind: str, group: str,
             evaluator.close()
     best = result.best or {}
     return {"kind": kind, "group": group, "evaluations": result.evaluations,
-            "reused": result.reused, "best_expr": best.get("expr"), "best_fitness": best.get("fitness")}
+            "reused": result.reused, "best_expr": best.get("expr"), "best_fitness": best.get("fitness"),
+            "best_eval_id": best.get("eval_id"),
+            "best_shaping_mean": (best.get("components") or {}).get("shaping_mean")}
 
 
 def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
@@ -143,6 +237,25 @@ def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
                  f" reused {s['reused']}, {rep.wall_s:.1f} s")
 
 
+def constant_expr(mean: float) -> str:
+    """The prefix expression of a constant shaping term (a float that round-trips exactly)."""
+    from symreward.expr import parse_expr, to_prefix
+
+    return to_prefix(parse_expr(repr(float(mean))))
+
+
+def _recorded_mean(stage: Mapping[str, Any]) -> float:
+    """The best evaluation's recorded mean shaping term, or an error saying why there is none."""
+    mean = stage.get("best_shaping_mean")
+    if mean is None:
+        raise ExperimentError(
+            f"the best evaluation of {stage['group']!r} (eval {stage.get('best_eval_id')}) has no "
+            "recorded shaping mean (it was stored before shaping statistics were recorded); "
+            "run the experiment into a new --db for its constant-control arm"
+        )
+    return float(mean)
+
+
 def _approaches(exp: Experiment, ctx: ExperimentContext, algo: str) -> list[dict[str, Any]]:
     from symreward.expr import parse_expr, to_prefix
 
@@ -151,14 +264,26 @@ def _approaches(exp: Experiment, ctx: ExperimentContext, algo: str) -> list[dict
         _search(exp, ctx, "evolve", f"B/{algo}/search-evolve", settings),
         _search(exp, ctx, "random", f"B/{algo}/search-random", settings),
     ]
+    setup = _Setup.of(_search_config(exp, ctx, f"B/{algo}/final", settings, echo=False))
     shaping = {
         "none": None,
         "manual": to_prefix(parse_expr(exp.manual)),
         "random": stages[1]["best_expr"],
         "evolved": stages[0]["best_expr"],
     }
-    arms = [(f"B/{algo}/{a}", "CartPole", shaping[a]) for a in exp.approaches]
-    stages += _train_arms(exp, ctx, algo, arms)
+    means = {"random": stages[1], "evolved": stages[0]}
+    arms = []
+    for a in exp.approaches:
+        base = a[: -len(CONST_SUFFIX)] if a.endswith(CONST_SUFFIX) else None
+        if base is None:
+            arms.append(setup.arm(f"B/{algo}/{a}", "CartPole", shaping[a]))
+        elif base in means:
+            arms.append(_Arm(f"B/{algo}/{a}", "CartPole", constant_expr(_recorded_mean(means[base])),
+                             control_of=f"B/{algo}/{base}"))
+        else:
+            raise ExperimentError(f"experiment {exp.name}: approach {a!r} has no recorded mean "
+                                  f"(constant controls exist for {', '.join(means)})")
+    stages += _train_arms(exp, ctx, algo, arms, setup)
     return stages
 
 
@@ -172,10 +297,65 @@ def _transfer(exp: Experiment, ctx: ExperimentContext) -> list[dict[str, Any]]:
             f"(its group {exp.expr_from_group!r}), or pass --expr, e.g. --expr '{exp.thesis_expr}'"
         )
     prefix = to_prefix(parse_expr(expr))
-    ctx.echo(f"[{exp.name}] shaping function: {prefix}")
-    arms = [(f"C/{v}/{arm}", v, prefix if arm == "shaped" else None)
-            for v in exp.variants for arm in ("shaped", "none")]
-    return _train_arms(exp, ctx, exp.algo, arms)
+    setup = _transfer_setup(exp, ctx, from_store=ctx.expr is None)
+    ctx.echo(f"[{exp.name}] shaping function: {prefix} ({setup.mode})")
+    arms = [setup.arm(f"C/{v}/{arm}", v, prefix if arm == "shaped" else None)
+            for v in exp.variants for arm in _C_ARMS]
+    stages = _train_arms(exp, ctx, exp.algo, arms, setup)
+    controls = [_Arm(f"C/{v}/shaped{CONST_SUFFIX}", v,
+                     constant_expr(_shaped_arm_mean(ctx.db, f"C/{v}/shaped")),
+                     control_of=f"C/{v}/shaped") for v in exp.variants]
+    return stages + _train_arms(exp, ctx, exp.algo, controls, setup)
+
+
+def _transfer_setup(exp: Experiment, ctx: ExperimentContext, *, from_store: bool) -> _Setup:
+    """C trains like the search its function came from: B's stored config (shaping mode, range
+    clip, hyperparameters) where the function is B's best, else the defaults with the
+    ``--set`` overrides."""
+    from symreward.config import load_config
+    from symreward.store import Store
+
+    cfg = load_config(options={"training.algo": exp.algo, "training.final_steps": exp.final_steps,
+                               "fitness.schedule": "compressed"}, overrides=ctx.overrides)
+    if from_store and ctx.db.exists():
+        with Store.open(ctx.db) as store:
+            runs = store.runs(kind="evolve", group_label=exp.expr_from_group)
+        if runs:
+            stored = _stored_run_config(runs[0].config)
+            if any(o.startswith("training.shaping_mode") for o in ctx.overrides) and (
+                    stored.training.shaping_mode != cfg.training.shaping_mode):
+                raise ExperimentError(
+                    f"experiment {exp.name}: {exp.expr_from_group!r} was searched with "
+                    f"training.shaping_mode = {stored.training.shaping_mode}, not "
+                    f"{cfg.training.shaping_mode}; drop the --set or pass --expr")
+            return _Setup.of(stored)
+    return _Setup.of(cfg)
+
+
+def _stored_run_config(config: Mapping[str, Any]) -> Any:
+    """A stored search config as a RunConfig, read with the meaning of its time
+    (:func:`symreward.config.with_legacy_values`) and without its execution keys, which only
+    said how that machine ran it (and may not validate on this one)."""
+    from symreward.config import EXECUTION_KEYS, from_dict, with_legacy_values
+
+    data = with_legacy_values(config)
+    for key in EXECUTION_KEYS:
+        section, _, name = key.partition(".")
+        data.get(section, {}).pop(name, None)
+    return from_dict(data)
+
+
+def _shaped_arm_mean(db: Path, group: str) -> float:
+    """Mean over a stored shaped arm's trainings of their recorded mean shaping term."""
+    from symreward.store import Store
+
+    with Store.open(db) as store:
+        means = store.training_shaping_means(group)
+    if not means or any(m is None for m in means):
+        raise ExperimentError(
+            f"group {group!r} has no recorded shaping mean (stored before shaping statistics "
+            "were recorded); run the experiment into a new --db for its constant-control arms")
+    return float(sum(means) / len(means))
 
 
 def _best_of_group(db: Path, group: str) -> str | None:
@@ -189,72 +369,104 @@ def _best_of_group(db: Path, group: str) -> str | None:
     return None if best is None else str(best["expr"])
 
 
-def _train_arms(exp: Experiment, ctx: ExperimentContext, algo: str,
-                arms: Sequence[tuple[str, str, str | None]]) -> list[dict[str, Any]]:
-    """Train every (group, env, shaping) arm over the final seeds; arms run as one population
-    batch per ``ctx.max_batch`` agents and each arm commits as one ``train`` run."""
+def _train_arms(exp: Experiment, ctx: ExperimentContext, algo: str, arms: Sequence[_Arm],
+                setup: _Setup) -> list[dict[str, Any]]:
+    """Train every arm over the final seeds; arms run as one population batch per
+    ``ctx.max_batch`` agents and each arm commits as one ``train`` run."""
     from symreward.store import Store
 
     todo = []
     stages = []
+    rl = _rl_config(algo, exp.final_steps, setup.cfg)
     with Store.open(ctx.db, create=True) as store:
-        for group, env, prefix in arms:
-            wanted = _arm_config(exp, algo, env, prefix)
-            stored = store.runs(kind="train", group_label=group)
+        for arm in arms:
+            wanted = _arm_config(exp, algo, arm, rl)
+            stored = store.runs(kind="train", group_label=arm.group)
             if stored:
                 if stored[0].config != wanted:
                     raise ExperimentError(
-                        f"--resume: group {group!r} is stored with another config; use another --db"
+                        f"--resume: group {arm.group!r} is stored with another config; use another --db"
                     )
-                ctx.echo(f"[{exp.name}] {group}: already stored, skipped")
-                stages.append({"kind": "train", "group": group, "skipped": True})
+                ctx.echo(f"[{exp.name}] {arm.group}: already stored, skipped")
+                stages.append({"kind": "train", "group": arm.group, "skipped": True})
             else:
-                todo.append((group, env, prefix, wanted))
+                todo.append((arm, wanted))
     # Arms in one batch train together; every agent's result is independent of its batch.
     per_batch = max(1, ctx.max_batch // exp.final_seeds)
     for start in range(0, len(todo), per_batch):
         chunk = todo[start : start + per_batch]
-        ctx.echo(f"[{exp.name}] training {', '.join(g for g, *_ in chunk)}: {exp.final_seeds} seeds "
-                 f"x {exp.final_steps} steps")
-        results = _train_chunk(ctx, algo, exp, chunk)
+        ctx.echo(f"[{exp.name}] training {', '.join(a.group for a, _ in chunk)}: {exp.final_seeds} "
+                 f"seeds x {exp.final_steps} steps")
+        results = _train_chunk(ctx, algo, exp, [a for a, _ in chunk], rl)
         with Store.open(ctx.db, create=True) as store:
-            for (group, env, prefix, wanted), res in zip(chunk, results):
-                store.record_trainings(group_label=group, algo=algo, env=env, config=wanted,
-                                       shaping=prefix or "none", results=res)
+            for (arm, wanted), res in zip(chunk, results):
+                store.record_trainings(group_label=arm.group, algo=algo, env=arm.env, config=wanted,
+                                       shaping=arm.prefix or "none", results=res)
                 solved = sum(r.steps_to_threshold is not None for r in res)
-                stages.append({"kind": "train", "group": group, "shaping": prefix or "none",
+                stages.append({"kind": "train", "group": arm.group, "shaping": arm.prefix or "none",
                                "seeds": len(res), "solved": solved})
     return stages
 
 
-def _arm_config(exp: Experiment, algo: str, env: str, prefix: str | None) -> dict[str, Any]:
+def _arm_config(exp: Experiment, algo: str, arm: _Arm, rl: Any) -> dict[str, Any]:
+    """What a ``train`` arm stores as its config (and what resume compares). Keys that did not
+    exist before (mode, clip, control) appear only where they differ from the old behaviour,
+    so an arm stored then compares equal to the same arm now."""
     from symreward.rl import config_to_dict
 
-    return {
-        "experiment": exp.name, "algo": algo, "env": env, "shaping": prefix or "none",
-        "seeds": list(range(exp.final_seeds)), "rl": config_to_dict(_rl_config(algo, exp.final_steps)),
+    out: dict[str, Any] = {
+        "experiment": exp.name, "algo": algo, "env": arm.env, "shaping": arm.prefix or "none",
+        "seeds": list(range(exp.final_seeds)), "rl": config_to_dict(rl),
     }
+    if arm.prefix is not None and arm.mode != "additive":
+        out["shaping_mode"] = arm.mode
+    if arm.prefix is not None and arm.clip is not None:
+        out["shaping_clip"] = list(arm.clip)
+    if arm.control_of is not None:
+        out["control"] = {"kind": "constant", "of": arm.control_of}
+    return out
 
 
-def _rl_config(algo: str, steps: int) -> Any:
+def _rl_config(algo: str, steps: int, cfg: Any | None = None) -> Any:
+    """The final trainings' hyperparameters: the search's (``cfg``, a RunConfig) or the
+    defaults, over ``steps`` env steps with their own schedule, and their periodic greedy
+    evaluation (``training.eval_every`` / ``eval_episodes``; default every 5,120 steps)."""
     from symreward.rl import DQNConfig, PPOConfig
 
-    return PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
+    if cfg is None or cfg.training.algo != algo:
+        rl = PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
+        return dataclasses.replace(rl, eval=_eval_config(cfg))
+    from symreward.search.evaluation import rl_config_of
+
+    return dataclasses.replace(rl_config_of(cfg, total_timesteps=steps), schedule_timesteps=None,
+                               eval=_eval_config(cfg))
 
 
-def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment,
-                 chunk: Sequence[tuple[str, str, str | None, Any]]) -> list[list[Any]]:
+def _eval_config(cfg: Any | None) -> Any:
+    """The final trainings' :class:`symreward.rl.EvalConfig` from a RunConfig (None: defaults);
+    None where ``training.eval_every`` is 0 (off)."""
+    from symreward.rl.config import EvalConfig
+
+    if cfg is None:
+        return EvalConfig()
+    every, episodes = cfg.training.eval_every, cfg.training.eval_episodes
+    return EvalConfig(every=every, episodes=episodes) if every > 0 else None
+
+
+def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment, chunk: Sequence[_Arm],
+                 rl: Any) -> list[list[Any]]:
     from symreward.envs import resolve_env
     from symreward.expr import parse_expr
     from symreward.rl import AgentSpec, Shaping, train_population
 
     train = ctx.train or train_population
     agents = []
-    for _group, env, prefix, _wanted in chunk:
-        _, params = resolve_env(env)
-        shaping = Shaping(tree=parse_expr(prefix) if prefix else None)
+    for arm in chunk:
+        _, params = resolve_env(arm.env)
+        shaping = Shaping(tree=parse_expr(arm.prefix) if arm.prefix else None, clip=arm.clip,
+                          mode=arm.mode)
         agents += [AgentSpec(seed=s, shaping=shaping, env=params) for s in range(exp.final_seeds)]
-    flat = train(algo, agents, config=_rl_config(algo, exp.final_steps))
+    flat = train(algo, agents, config=rl)
     n = exp.final_seeds
     return [list(flat[i * n : (i + 1) * n]) for i in range(len(chunk))]
 

@@ -24,6 +24,7 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, DQNConfig
+from symreward.rl.evaluation import PeriodicEvaluator, greedy_rollout_of
 from symreward.rl.fused import check_implementation as _check_implementation
 from symreward.rl.fused import RolloutBuffers, make_fused_trainer
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
@@ -98,7 +99,7 @@ def train_dqn(agents: Sequence[AgentSpec], config: DQNConfig, *, device: str | t
 
 
 def _epsilon(cfg: DQNConfig, step: int) -> float:
-    duration = cfg.exploration_fraction * cfg.total_timesteps
+    duration = cfg.exploration_fraction * cfg.schedule_horizon  # a run stopped early decays alike
     if duration <= 0:
         return cfg.end_e
     slope = (cfg.end_e - cfg.start_e) / duration
@@ -127,6 +128,9 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
                     if fused is not None else None)
     opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
     tracker = EpisodeTracker(K, E, device=device)
+    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval,
+                                   greedy_rollout_of(qnet, fused), device=device)
+                 if cfg.eval is not None else None)
     cap = cfg.buffer_size
     replay = torch.zeros(K, cap, ROW, device=device)
     row_offset = (torch.arange(K, device=device) * cap).unsqueeze(1)
@@ -204,7 +208,9 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
         track["len"].append(buf.lengths[:n].clone())
         track_rows += n
         if shaping.active:
-            rows[..., 9] += shaping(rows[..., OBS_DIM:2 * OBS_DIM], agent_dim=0)
+            rows[..., 9] += shaping.term(rows[..., 0:OBS_DIM] if shaping.has_potential else None,
+                                         rows[..., OBS_DIM:2 * OBS_DIM], rows[..., 10] > 0.5,
+                                         agent_dim=0, gamma=cfg.gamma)
         pos = (write_pos + torch.arange(n * E, device=device)) % cap
         if n * E >= cap:  # chunk bigger than the buffer: keep its newest transitions
             rows, pos = rows[:, -cap:], pos[-cap:]
@@ -250,6 +256,8 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
                 target.flat.copy_(qnet.flat)
                 if fused_target is not None:
                     fused_target.refresh_shadows()
+        if evaluator is not None:
+            evaluator.after_update(i * E)
         if progress is not None and (i % report_every < F or i == n_iter):
             progress(i * E, total)
 
@@ -258,4 +266,6 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     return collect_results([a.seed for a in agents], tracker, total_steps=total,
                            steps=np.asarray(train_steps, dtype=np.int64),
                            metrics={"td_loss": td_a, "q_mean": q_a},
-                           params_of=(lambda k: qnet.net_arrays(k, "q")) if keep_params else None)
+                           params_of=(lambda k: qnet.net_arrays(k, "q")) if keep_params else None,
+                           shaping_stats=shaping.stats(),
+                           eval_curves=None if evaluator is None else evaluator.curves())

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -293,6 +294,36 @@ class FusedMLPTrainer:
                        terminated=out.terminated[sl], truncated=out.truncated[sl],
                        lengths=out.lengths[sl], scratch=out.scratch)
         return cur
+
+    def greedy_rollout(self, env: BatchedCartPole, noise: Tensor, *, chunk: int = 50
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """One greedy episode in each of ``env``'s K x n envs (env j belongs to agent j // n),
+        started from ``noise`` (K, n, 4): the rollout kernel with the action noise switched off
+        (PPO: u = 0, so action 1 iff logit1 > logit0; DQN: eps = 0, so argmax Q, ties -> 0).
+        Runs ``chunk`` steps per call until every env has ended its first episode; what the
+        autoreset starts afterwards is ignored. Returns the unshaped lengths (K, n) int64 and
+        returns (K, n) float64 (CartPole: 1 per step, so the return is the length). Reads the
+        weights only: training state is untouched."""
+        K, n = noise.shape[0], noise.shape[1]
+        B = K * n
+        obs = env.reset_states(noise.reshape(B, 4)).view(K, n, 4)
+        buf = RolloutBuffers(chunk, K, n, logits=self.npa == 2)
+        u = torch.zeros(chunk, K, n)
+        reset = torch.zeros(chunk, B, 4, dtype=torch.float64)
+        dqn = {} if self.npa == 2 else {"rand_a": torch.zeros(chunk, K, n, dtype=torch.bool),
+                                        "eps": torch.zeros(chunk)}
+        lengths = torch.zeros(B, dtype=torch.int64)
+        ended = torch.zeros(B, dtype=torch.bool)
+        cols = torch.arange(B)
+        while not bool(ended.all()):
+            obs = self.rollout(env, obs, steps=chunk, u=u, noise=reset, out=buf, **dqn)
+            done = buf.terminated | buf.truncated                       # (chunk, B)
+            first = done.to(torch.uint8).argmax(0)                      # first end in the chunk
+            new = done.any(0) & ~ended
+            lengths = torch.where(new, buf.lengths[first, cols], lengths)
+            ended |= new
+        out = lengths.view(K, n).numpy()
+        return out, out.astype(np.float64)
 
     def _amx_outputs(self, agents: int, width: int) -> tuple[Tensor, Tensor]:
         """stats (agents, width) and norms (agents,) buffers of the AMX steps, reused."""

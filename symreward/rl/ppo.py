@@ -29,6 +29,7 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, PPOConfig
+from symreward.rl.evaluation import PeriodicEvaluator, greedy_rollout_of
 from symreward.rl.fused import check_implementation as _check_implementation
 from symreward.rl.fused import RolloutBuffers, make_fused_trainer
 from symreward.rl.native import Kernels
@@ -168,6 +169,9 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     loss_coef = _kernel_coef(cfg) if fused is not None else None
     tracker = EpisodeTracker(K, E, device=device)
     buf = RolloutBuffers(T + 1, K, E, logits=True, device=device)  # + the bootstrap obs
+    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval,
+                                   greedy_rollout_of(net, fused, first=0, step=2), device=device)
+                 if cfg.eval is not None else None)  # actors are nets 0, 2, 4, ...
 
     def actor_forward(x: Tensor, out: Tensor) -> Tensor:
         """Actor outputs (K, E, 2) of observations x (K, E, 4), written into out (torch path)."""
@@ -198,7 +202,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     for update in range(1, num_updates + 1):
         lr = cfg.learning_rate
         if cfg.anneal_lr:
-            lr = (1.0 - (update - 1.0) / num_updates) * cfg.learning_rate
+            # over the schedule's horizon: a run stopped early anneals like the longer one
+            lr = (1.0 - (update - 1.0) / cfg.schedule_updates) * cfg.learning_rate
         # All of this rollout's randomness at once: (T, K, E, 5) = action uniform + reset noise.
         bits = streams.bits("rollout", update, (T, E, 5)).permute(1, 0, 2, 3)
         u = (bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)
@@ -234,7 +239,9 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         tracker.add((update - 1) * N, rew_b, done_b, len_b)
         if shaping.active:
             fin_b = buf.final_obs[:T].view(T, K, E, OBS_DIM)
-            rew_b = rew_b + shaping(fin_b, agent_dim=1)
+            term_b = buf.terminated[:T].view(T, K, E)
+            rew_b = rew_b + shaping.term(obs_b if shaping.has_potential else None, fin_b, term_b,
+                                         agent_dim=1, gamma=cfg.gamma)
 
         d = buf.logits[:T, ..., 1] - buf.logits[:T, ..., 0]
         logp = -F.softplus(d) + act_b * d
@@ -287,6 +294,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         vl_all[:, update - 1] = v_sum / n_mb
         en_all[:, update - 1] = e_sum / n_mb
         steps.append(update * N)
+        if evaluator is not None:
+            evaluator.after_update(update * N)
         if progress is not None:
             progress(update * N, total)
 
@@ -298,4 +307,6 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     return collect_results([a.seed for a in agents], tracker, total_steps=total,
                            steps=np.asarray(steps, dtype=np.int64),
                            metrics={"value_loss": vl, "entropy": en},
-                           params_of=params_of if keep_params else None)
+                           params_of=params_of if keep_params else None,
+                           shaping_stats=shaping.stats(),
+                           eval_curves=None if evaluator is None else evaluator.curves())

@@ -9,30 +9,68 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["TrainingResult", "steps_to_threshold", "final_mean_length", "EpisodeTracker",
-           "collect_results", "SOLVED_LENGTH", "WINDOW"]
+from symreward.convergence import (SHORT_WINDOW, SOLVED_LENGTH, WINDOW, eval_steps_to_threshold,
+                                   steps_to_threshold)
 
-SOLVED_LENGTH = 475.0
-WINDOW = 100
+__all__ = ["TrainingResult", "EvalCurve", "steps_to_threshold", "final_mean_length",
+           "EpisodeTracker", "collect_results", "SOLVED_LENGTH", "WINDOW", "SHORT_WINDOW"]
 
 
-def steps_to_threshold(end_steps: np.ndarray, lengths: np.ndarray, *,
-                       threshold: float = SOLVED_LENGTH, window: int = WINDOW) -> int | None:
-    """First env step at which the mean of the last ``window`` episode lengths is >= threshold.
+@dataclass
+class EvalCurve:
+    """The periodic greedy evaluations of one training (:mod:`symreward.rl.evaluation`).
 
-    Needs a full window: the earliest possible hit is the end of episode ``window``.
-    end_steps (n,), lengths (n,). None if never reached.
+    steps: (n_points,) int64, the agent env step at which each evaluation ran.
+    lengths: (n_points, episodes) int64, unshaped length of every evaluation episode.
+    returns: (n_points, episodes) float64, unshaped return of every evaluation episode.
     """
-    lengths = np.asarray(lengths, dtype=np.float64)
-    end_steps = np.asarray(end_steps, dtype=np.int64)
-    if lengths.size == 0:
-        return None
-    csum = np.concatenate([[0.0], np.cumsum(lengths)])
-    idx = np.arange(1, lengths.size + 1)
-    lo = np.maximum(idx - window, 0)
-    means = (csum[idx] - csum[lo]) / (idx - lo)
-    hit = np.flatnonzero((means >= threshold) & (idx >= window))
-    return int(end_steps[hit[0]]) if hit.size else None
+
+    steps: np.ndarray
+    lengths: np.ndarray
+    returns: np.ndarray
+
+    @property
+    def mean_lengths(self) -> np.ndarray:
+        """(n_points,) mean episode length per evaluation."""
+        return self.lengths.mean(axis=1) if self.lengths.size else np.zeros(len(self.steps))
+
+    @property
+    def mean_returns(self) -> np.ndarray:
+        """(n_points,) mean unshaped return per evaluation."""
+        return self.returns.mean(axis=1) if self.returns.size else np.zeros(len(self.steps))
+
+    def steps_to_threshold(self, threshold: float = SOLVED_LENGTH) -> int | None:
+        """First evaluation step whose mean episode length reaches ``threshold`` (None: never)."""
+        return eval_steps_to_threshold(self.steps, self.mean_lengths, threshold=threshold)
+
+    def to_json(self) -> dict[str, list]:
+        """JSON-ready form: steps, per-point means and per-episode values (what the store keeps)."""
+        return {"steps": [int(s) for s in self.steps],
+                "mean_length": [float(v) for v in self.mean_lengths],
+                "mean_return": [float(v) for v in self.mean_returns],
+                "lengths": [[int(v) for v in row] for row in self.lengths],
+                "returns": [[float(v) for v in row] for row in self.returns]}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Sequence]) -> EvalCurve:
+        """Inverse of :meth:`to_json` (the means are recomputed from the episodes).
+
+        Raises:
+            ValueError: missing keys or ragged / mismatched shapes.
+        """
+        try:
+            steps = np.asarray(data["steps"], dtype=np.int64)
+            lengths = np.asarray(data["lengths"], dtype=np.int64)
+            returns = np.asarray(data["returns"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"not an evaluation curve ({exc})") from None
+        n = steps.size
+        episodes = lengths.size // n if n else 0
+        if (steps.ndim != 1 or lengths.size != n * episodes or returns.size != lengths.size
+                or (n and lengths.shape[0] != n)):
+            raise ValueError("not an evaluation curve (steps, lengths and returns disagree)")
+        return cls(steps=steps, lengths=lengths.reshape(n, episodes),
+                   returns=returns.reshape(n, episodes))
 
 
 def final_mean_length(lengths: np.ndarray, *, window: int = WINDOW) -> float:
@@ -52,6 +90,9 @@ class TrainingResult:
         "td_loss", "q_mean".
     params: final network weights, only with ``keep_params=True``: "<net>.W<i>" (in, out) and
         "<net>.b<i>" (out,) for net "actor"/"critic" (PPO) or "q" (DQN).
+    shaping_mean, shaping_std: mean and standard deviation (ddof=0) of the shaping term added to
+        the reward over every env step taken (0 and 0 without shaping; None: not recorded).
+    eval_curve: the periodic greedy evaluations (:class:`EvalCurve`; None: ``config.eval`` off).
     """
 
     seed: int
@@ -63,6 +104,21 @@ class TrainingResult:
     steps_to_threshold: int | None = None
     final_mean_length: float = 0.0
     params: dict[str, np.ndarray] | None = None  # final weights when asked (keep_params=True)
+    shaping_mean: float | None = None
+    shaping_std: float | None = None
+    eval_curve: EvalCurve | None = None
+
+    @property
+    def steps_to_threshold_short(self) -> int | None:
+        """The short-window metric: first step at which the last ``SHORT_WINDOW`` episodes'
+        mean length reaches the threshold (see :mod:`symreward.convergence`)."""
+        return steps_to_threshold(self.episode_end_steps, self.episode_lengths, window=SHORT_WINDOW)
+
+    @property
+    def eval_steps_to_threshold(self) -> int | None:
+        """First evaluation whose mean greedy length reaches the threshold (None: never, or no
+        evaluation)."""
+        return None if self.eval_curve is None else self.eval_curve.steps_to_threshold()
 
 
 class EpisodeTracker:
@@ -124,11 +180,15 @@ class EpisodeTracker:
 def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_steps: int,
                     steps: np.ndarray, metrics: Mapping[str, np.ndarray],
                     params_of: Callable[[int], dict[str, np.ndarray]] | None = None,
+                    shaping_stats: tuple[np.ndarray, np.ndarray] | None = None,
+                    eval_curves: Sequence[EvalCurve] | None = None,
                     ) -> list[TrainingResult]:
     """One :class:`TrainingResult` per agent from a finished population run.
 
     steps (n_updates,) int64: env step of each update; metrics: name -> (K, n_updates) float64;
-    params_of(k): agent k's final weights (None: not kept).
+    params_of(k): agent k's final weights (None: not kept); shaping_stats: (K,) mean and (K,)
+    standard deviation of each agent's shaping term (None: not recorded); eval_curves: one
+    :class:`EvalCurve` per agent (None: no periodic evaluation).
     """
     results = []
     for k, seed in enumerate(seeds):
@@ -139,5 +199,8 @@ def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_step
             update_metrics={"step": steps.copy(), **{name: m[k] for name, m in metrics.items()}},
             steps_to_threshold=steps_to_threshold(end_steps, lengths),
             final_mean_length=final_mean_length(lengths),
-            params=params_of(k) if params_of is not None else None))
+            params=params_of(k) if params_of is not None else None,
+            shaping_mean=None if shaping_stats is None else float(shaping_stats[0][k]),
+            shaping_std=None if shaping_stats is None else float(shaping_stats[1][k]),
+            eval_curve=None if eval_curves is None else eval_curves[k]))
     return results
