@@ -22,8 +22,23 @@ from symreward.backends.errors import BackendError
 from symreward.backends.payload import EvalResult, assemble, batch_tasks, decode_results
 from symreward.backends.worker import init_worker, ping, train_batch
 
-__all__ = ["ProcessEvaluator"]
+__all__ = ["ProcessEvaluator", "shutdown_pool"]
 
+
+
+def shutdown_pool(pool: ProcessPoolExecutor, *, terminate: bool) -> None:
+    """Shut ``pool`` down; with ``terminate`` (interrupted or failed) kill its workers instead of
+    waiting for batches nobody will read. The executor has no public terminate, hence
+    ``_processes``."""
+    if not terminate:
+        pool.shutdown(wait=True, cancel_futures=True)
+        return
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
 
 class ProcessEvaluator:
     """An :class:`~symreward.search.evaluation.Evaluator` over ``workers`` local processes.
@@ -129,12 +144,4 @@ class ProcessEvaluator:
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        if terminate:  # interrupted or failed: do not wait for batches nobody will read
-            procs = list(getattr(pool, "_processes", {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in procs:
-                proc.terminate()
-            for proc in procs:
-                proc.join(timeout=5)
-        else:
-            pool.shutdown(wait=True, cancel_futures=True)
+        shutdown_pool(pool, terminate=terminate)

@@ -392,6 +392,7 @@ def _worker_pool(workers: int) -> Iterator[Any]:
     import os
     from concurrent.futures import ProcessPoolExecutor
 
+    from symreward.backends.processes import shutdown_pool
     from symreward.backends.worker import init_worker
 
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
@@ -399,15 +400,9 @@ def _worker_pool(workers: int) -> Iterator[Any]:
     try:
         yield pool
     except BaseException:
-        # as symreward.backends.processes does: the executor has no public terminate
-        procs = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            proc.join(timeout=5)
+        shutdown_pool(pool, terminate=True)
         raise
-    pool.shutdown(wait=True)
+    shutdown_pool(pool, terminate=False)
 
 
 def _result_of(future: Any) -> list[list[Any]]:
