@@ -193,6 +193,8 @@ def inspect_cmd(
     selected = select_evaluations(store.evaluations, run=run_id, group=group)
     best = with_forms(best_distinct(selected, n=n_best), timeout_s=timeout_s, simplify=simplify)
     records = to_jsonable(best.to_dict(orient="records"))
+    for r in records:
+        r["weights"] = _fitness_weights(store, r.get("run_id"))
     if as_json:
         click.echo(json.dumps({"store": str(db), "run": run_id, "group": group,
                                "n_evaluations": int(len(selected)), "best": records},
@@ -204,7 +206,9 @@ def inspect_cmd(
         return
     click.echo(f"{db}: {len(selected)} evaluations, best {len(records)} distinct expressions")
     for r in records:
-        parts = [f"{k} {r[k]:.4g}" for k in COMPONENT_ORDER if isinstance(r.get(k), float)]
+        parts = [f"{k} {r[k]:.4g}" + (" (weight 0: not in the fitness)"
+                                      if r["weights"].get(k) == 0 else "")
+                 for k in COMPONENT_ORDER if isinstance(r.get(k), float)]
         click.echo(f"\n#{r['rank']}  fitness {r['fitness']:.4g}"
                    + (f"  ({', '.join(parts)})" if parts else ""))
         click.echo(f"    raw:        {r['expr']}")
@@ -221,6 +225,29 @@ def inspect_cmd(
                    f"{r['first_generation']}")
         if r.get("error"):
             click.echo(f"    note: {r['error']}")
+
+
+#: The fitness weights (run config ``fitness.lambda_<component>``) of the penalty components.
+_WEIGHTED = ("domain", "const", "forgetting", "volatility")
+
+
+def _fitness_weights(store: Any, run_id: Any) -> dict[str, float]:
+    """component -> its weight in the fitness of run ``run_id``, from the run's stored config
+    (``fitness.lambda_<component>``; performance weighs 1); empty where the config does not
+    say."""
+    if run_id is None or "config" not in store.runs.columns:
+        return {}
+    rows = store.runs.loc[store.runs["run_id"] == int(run_id), "config"]
+    config = rows.iloc[0] if len(rows) else None
+    fitness = config.get("fitness") if isinstance(config, dict) else None
+    if not isinstance(fitness, dict):
+        return {}
+    weights = {"performance": 1.0}
+    for name in _WEIGHTED:
+        value = fitness.get(f"lambda_{name}")
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            weights[name] = float(value)
+    return weights
 
 
 def _short(items: list[Any], limit: int = 20) -> str:

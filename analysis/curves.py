@@ -135,7 +135,9 @@ def mean_band(
     from scipy.stats import bootstrap
 
     c = np.asarray(curves, dtype=float)
-    mean = np.nanmean(c, axis=0)
+    with warnings.catch_warnings():  # steps before any run's first episode: all NaN, mean NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(c, axis=0)
     if c.shape[0] < 2:
         return mean, mean.copy(), mean.copy()
     with warnings.catch_warnings(), np.errstate(all="ignore"):

@@ -5,14 +5,15 @@ from __future__ import annotations
 import re
 from pathlib import Path
 from typing import Any
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
 from analysis import curves, figures, latex
+from analysis.latex import Bound, Column
 from analysis.expressions import parse_stored
 from analysis.load import Store
-from analysis.report import TRAILING, families, tables
+from analysis.report import TRAILING, families, family_of
 
 #: Captions of the LaTeX tables, by table name.
 CAPTIONS = {
@@ -45,6 +46,10 @@ CAPTIONS = {
         "bootstrap CI; '>' marks a lower bound). A metric cannot register before its floor, so "
         "no speedup above base / floor ('max shown') can appear: 'at least' marks a speedup "
         "at that limit; n/a: the new group never reached the threshold.",
+    "reward_scale_controls":
+        "Reward-scale controls: does a shaping function beat both no shaping and a constant "
+        "with its mean shaping term? Kaplan-Meier median steps to threshold per convergence "
+        "metric; log-rank p-values, Holm-corrected; 'censored': the median was not reached.",
     "fitness_validity":
         "Fitness validity (experiment V): Spearman's rank correlation between each fitness "
         "setting (schedule, fitness-run steps) and the candidates' final trainings, with a "
@@ -62,27 +67,271 @@ def slug(text: str) -> str:
 
 
 def write_latex(report: Mapping[str, Any], directory: str | Path) -> list[Path]:
-    """One ``<table>.tex`` per non-empty table of the report. Returns the files written."""
+    """One ``<table>.tex`` per non-empty table of the report, each sized for a standard
+    article's text block (:func:`publication_tables`; the document needs
+    :data:`analysis.latex.PREAMBLE`). Returns the files written."""
     directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, frame in tables(report).items():
-        written.append(latex.write_latex_table(
-            frame, directory / f"{name}.tex", caption=CAPTIONS.get(name, name),
-            label=f"tab:{name}",
-        ))
-    best = [r for r in report["best_expressions"] if r.get("latex")]
-    if best:
-        import pandas as pd
-
-        frame = pd.DataFrame({
-            "rank": [r["rank"] for r in best], "fitness": [r["fitness"] for r in best],
-            "size": [r["size"] for r in best], "expression": [r["latex"] for r in best],
-        })
-        written.append(latex.write_latex_table(
-            frame, directory / "best_expressions_math.tex", math_columns=("expression",),
-            caption=CAPTIONS["best_expressions"], label="tab:best_expressions_math",
-        ))
+    for name, text in publication_tables(report, captions=CAPTIONS).items():
+        path = directory / f"{name}.tex"
+        path.write_text(text, encoding="utf-8")
+        written.append(path)
     return written
+
+
+# ------------------------------------------------------------------------ publication tables
+Row = Mapping[str, Any]
+
+
+def _get(key: str) -> Callable[[Row], Any]:
+    return lambda r: r.get(key)
+
+
+def _ci(key: str, low: str | None = None, high: str | None = None) -> Callable[[Row], Any]:
+    """(estimate, low, high) of ``key`` (bounds ``<key>_ci_low/high`` unless named)."""
+    low, high = low or f"{key}_ci_low", high or f"{key}_ci_high"
+    return lambda r: (r.get(key), r.get(low), r.get(high))
+
+
+def _censored(key: str) -> Callable[[Row], Any]:
+    """A KM median or ERT: the number, '> budget' where it lies beyond the budget, 'n/a' where
+    no run reached the threshold."""
+    def cell(r: Row) -> Any:
+        if r.get(key) is not None:
+            return r[key]
+        if not r.get("successes"):
+            return "n/a"
+        return Bound("> ", r["budget"]) if r.get("budget") is not None else "n/a"
+    return cell
+
+
+def _km(key: str) -> Callable[[Row], Any]:
+    """A KM median of the reward-scale controls: '> budget' where censored (no budget there)."""
+    return lambda r: "censored" if r.get(key) is None and r.get(f"{key}_censored") else r.get(key)
+
+
+def _member(key: str) -> Callable[[Row], Any]:
+    """A group label without its family (the table's section row names the family)."""
+    def cell(r: Row) -> Any:
+        label = str(r.get(key))
+        family = str(r.get("family") or family_of(label))
+        inside = family and label[:len(family) + 1] in (family + "/", family + "-")
+        return label[len(family) + 1:] if inside else label
+    return cell
+
+
+def _family(r: Row) -> str:
+    return f"family {r.get('family') or family_of(str(r.get('group_label')))}"
+
+
+def _algorithm_score(r: Row) -> str:
+    return f"algorithm {r.get('algo')}, score {r.get('score')}"
+
+
+def _family_measure(r: Row) -> str:
+    return f"family {r.get('family')}, measure {_MEASURES.get(r.get('measure'), r.get('measure'))}"
+
+
+#: The training comparisons' measures in words.
+_MEASURES = {"final": "final length", "auc": "AUC",
+             "time": "steps to threshold (budget where not reached)"}
+
+
+def _family_metric(r: Row) -> str:
+    return f"family {r.get('family')}, metric {r.get('metric')}"
+
+
+def _speedup(name: str) -> Callable[[Row], Any]:
+    """A speedup cell from the report's numbers, in the meaning of stats.Speedup.text."""
+    def cell(r: Row) -> Any:
+        if r.get(f"speedup_{name}") == "n/a" or r.get(f"speedup_{name}_estimate") is None:
+            return "n/a"
+        est = r[f"speedup_{name}_estimate"]
+        low, high = r.get(f"speedup_{name}_ci_low"), r.get(f"speedup_{name}_ci_high")
+        limit = r.get(f"max_speedup_{name}")
+        if r.get(f"speedup_{name}_floor_limited"):
+            at_limit = limit is not None and est >= limit * (1.0 - 1e-9)
+            return Bound("at least ", est if at_limit or low is None else low)
+        if not r.get(f"speedup_{name}_bounded", True):
+            return Bound("> ", r.get(f"speedup_{name}_lower_bound"))
+        return (est, low, high)
+    return cell
+
+
+def _limit(name: str) -> Callable[[Row], Any]:
+    return lambda r: (r.get(f"max_speedup_{name}") if r.get(f"max_speedup_{name}") is not None
+                      else r.get(f"max_speedup_{name}_text"))
+
+
+def _expression_latex(prefix: str, latex_text: str | None) -> str | None:
+    """The expression as LaTeX math: sympy's simplified form where it agrees with the tree,
+    else the tree's own (symreward.expr.to_latex); None for a text that does not parse."""
+    if latex_text:
+        return latex_text
+    from symreward.expr import to_latex
+
+    try:
+        return to_latex(parse_stored(prefix))
+    except (ValueError, TypeError):
+        return None
+
+
+def _with_math(records: list[Mapping[str, Any]], pairs: Mapping[str, tuple[str, str]]
+               ) -> list[dict[str, Any]]:
+    """Records plus a math column per ``name -> (prefix key, latex key)``."""
+    return [{**r, **{name: _expression_latex(r[pk], r.get(lk)) for name, (pk, lk) in
+                     pairs.items()}} for r in records]
+
+
+def _table_specs(report: Mapping[str, Any]) -> dict[str, tuple[list[Mapping[str, Any]],
+                                                             list[Column]]]:
+    """Publication tables: name -> (records, columns). Fewer columns than the terminal tables
+    (provenance such as parents and operators stays in ``--json`` and the terminal); headers
+    in words; one number format per column; expressions as math."""
+    evo, tr = report["evolution"], report["training"]
+    best = report["best_expressions"]
+    has_performance = bool(best) and "performance" in best[0]
+    perf = [Column("performance", _get("performance"), "num")] if has_performance else []
+    comparison = [
+        Column("group A", _member("a")), Column("group B", _member("b")),
+        Column("runs\nA / B", lambda r: f"{r['n_a']} / {r['n_b']}"),
+        Column("median\nA", _get("median_a"), "num"),
+        Column("median\nB", _get("median_b"), "num"), Column("U", _get("U"), "num"),
+        Column("p", _get("p"), "p"), Column("p\n(Holm)", _get("p_holm"), "p"),
+        Column("A12", _get("a12"), "rate"), Column("effect", _get("magnitude")),
+    ]
+    cluster = [
+        Column("cluster", _get("cluster"), "int"), Column("size", _get("size"), "int"),
+        Column("best\nfitness", _get("best_fitness"), "num"),
+        Column("mean\nfitness", _get("mean_fitness"), "num"),
+        Column("mean\ndistance", _get("mean_within_distance"), "num"),
+        Column("best expression", _get("best_math"), "math", 0.25),
+        Column("representative", _get("representative_math"), "math", 0.25),
+    ]
+    return {
+        "runs": (report["runs"], [
+            Column("run", _get("run_id"), "int"), Column("kind", _get("kind"), shared=True),
+            Column("group", _get("group")), Column("algo.", _get("algo"), shared=True),
+            Column("env.", _get("env"), shared=True), Column("seed", _get("seed"), "int"),
+            Column("status", _get("status"), shared=True),
+            Column("evalu-\nations", _get("n_evaluations"), "int"),
+            Column("genera-\ntions", _get("n_generations"), "int"),
+            Column("best\nfitness", _get("best_fitness"), "num"),
+            Column("train-\nings", _get("n_trainings"), "int")]),
+        "best_expressions": (_with_math(best, {"math": ("expr", "latex")}), [
+            Column("rank", _get("rank"), "int"), Column("fitness", _get("fitness"), "num"),
+            *perf, Column("size", _get("size"), "int"), Column("depth", _get("depth"), "int"),
+            Column("group", _get("group_label")), Column("run", _get("run_id"), "int"),
+            Column("gen.", _get("generation"), "int"),
+            Column("expression", _get("math"), "math", 0.3)]),
+        **{f"clusters_{by}": (_with_math(report["clusters"][by], {
+            "best_math": ("best_expr", "best_latex"),
+            "representative_math": ("representative_expr", "representative_latex")}), cluster)
+           for by in ("behaviour", "structure")},
+        "diversity": (report["diversity_by_group"], [
+            Column("group", _member("group_label")), Column("gen.", _get("generation"), "int"),
+            Column("runs", _get("n_runs"), "int", shared=True),
+            Column("popu-\nlation", _get("pop_size"), "int", shared=True),
+            Column("unique\ntrees", _get("unique_trees"), "num"),
+            Column("unique\nkeys", _get("unique_keys"), "num"),
+            Column("semantic\ndiversity", _get("semantic_diversity"), "num"),
+            Column("fitness\nentropy", _get("fitness_entropy"), "num"),
+            Column("best\nfitness", _get("fitness_best"), "num"),
+            Column("mean\nfitness", _get("fitness_mean"), "num")]),
+        "bloat": (report["diversity_by_group"], [
+            Column("group", _member("group_label")), Column("gen.", _get("generation"), "int"),
+            Column("mean\nsize", _get("size_mean"), "num"),
+            Column("max\nsize", _get("size_max"), "num"),
+            Column("mean\ndepth", _get("depth_mean"), "num"),
+            Column("max\ndepth", _get("depth_max"), "num"), Column("bloat", _get("bloat"), "num"),
+            Column("cov(size,\nfitness)", _get("size_fitness_cov"), "num"),
+            Column("parsimony\ncoefficient", _get("parsimony_coef"), "num")]),
+        "evolution_summary": (evo["summary"], [
+            Column("group", _get("group")), Column("runs", _get("n"), "int"),
+            Column("median", _get("median"), "num"),
+            Column("IQM [95% CI]", _ci("iqm"), "num"), Column("mean", _get("mean"), "num"),
+            Column("max", _get("max"), "num")]),
+        "evolution_comparisons": (evo["comparisons"], comparison),
+        "training_summary": (tr["summary"], [
+            Column("group", _member("group")), Column("runs", _get("n"), "int"),
+            Column("success rate\n[95% CI]", _ci("success_rate", "success_ci_low",
+                                                     "success_ci_high"), "rate"),
+            Column("KM median\n(steps)", _censored("km_median"), "num"),
+            Column("ERT\n(steps)", _censored("ert"), "num"),
+            Column("final length\nIQM [95% CI]", _ci("final_iqm"), "num"),
+            Column("AUC\nIQM [95% CI]", _ci("auc_iqm"), "num")]),
+        "convergence": (tr.get("convergence", []), [
+            Column("group", _member("group")), Column("metric", _get("metric")),
+            Column("floor\n(steps)", _get("floor"), "int"),
+            Column("budget\n(steps)", _get("budget"), "int", shared=True),
+            Column("successes\n/ runs", lambda r: f"{r['successes']} / {r['n']}"),
+            Column("success rate\n[95% CI]", _ci("success_rate", "success_ci_low",
+                                                     "success_ci_high"), "rate"),
+            Column("KM median\n(steps)", _censored("km_median"), "num"),
+            Column("ERT\n(steps)", _censored("ert"), "num")]),
+        "training_comparisons": (tr["comparisons"], comparison),
+        "convergence_comparisons": (tr["convergence_comparisons"], [
+            Column("base", _member("base")), Column("new", _member("new")),
+            Column("log-rank\np (Holm)", _get("logrank_p_holm"), "p"),
+            Column("speedup (median)\n[95% CI]", _speedup("median"), "num"),
+            Column("max\nshown", _limit("median"), "num"),
+            Column("speedup (ERT)\n[95% CI]", _speedup("ert"), "num"),
+            Column("max\nshown", _limit("ert"), "num")]),
+        "reward_scale_controls":
+        "Reward-scale controls: does a shaping function beat both no shaping and a constant "
+        "with its mean shaping term? Kaplan-Meier median steps to threshold per convergence "
+        "metric; log-rank p-values, Holm-corrected; 'censored': the median was not reached.",
+    "fitness_validity": (report.get("validity", {}).get("table", []), [
+            Column("fitness setting", _get("setting"), "text", 0.15),
+            Column("candi-\ndates", _get("n"), "int"),
+            *[Column(f"rho vs {m}", _get(m)) for m in _validity_measures()]]),
+        "reward_scale_controls": (tr.get("reward_scale", []), [
+            Column("group", _member("group")),
+            Column("constant\ncontrol", _member("control")),
+            Column("KM median", _km("km_median_group"), "num"),
+            Column("KM median\n(constant)", _km("km_median_control"), "num"),
+            Column("KM median\n(none)", _km("km_median_baseline"), "num"),
+            Column("p vs none\n(Holm)", _get("logrank_p_holm_baseline"), "p"),
+            Column("p vs const.\n(Holm)", _get("logrank_p_holm_control"), "p"),
+            Column("gain is", _get("verdict"))]),
+    }
+
+
+def _validity_measures() -> tuple[str, ...]:
+    from analysis.validity import MEASURES
+
+    return tuple(MEASURES)
+
+
+def publication_tables(report: Mapping[str, Any], *, captions: Mapping[str, str] = CAPTIONS
+                       ) -> dict[str, str]:
+    """name -> LaTeX of every non-empty table of the report (see :func:`_table_specs`)."""
+    return {name: latex.publication_table(
+                _grouped(records, _SECTIONS.get(name)), columns,
+                caption=captions.get(name, name), label=f"tab:{name}",
+                section=_SECTIONS.get(name))
+            for name, (records, columns) in _table_specs(report).items() if records}
+
+
+def _grouped(records: list[Mapping[str, Any]], section: Callable[[Row], str] | None
+             ) -> list[Mapping[str, Any]]:
+    """The records with each section's rows together, sections in first-seen order (a stable
+    sort: the order within a section is kept)."""
+    if section is None:
+        return records
+    first: dict[str, int] = {}
+    for r in records:
+        first.setdefault(section(r), len(first))
+    return sorted(records, key=lambda r: first[section(r)])
+
+
+#: Tables whose rows are grouped by family (and metric): a section row names it, the cells the
+#: groups' last label parts.
+_SECTIONS = {"evolution_comparisons": _family, "training_comparisons": _family_measure,
+             "training_summary": _family, "convergence": _family, "diversity": _family,
+             "bloat": _family, "fitness_validity": _algorithm_score,
+             "convergence_comparisons": _family_metric, "reward_scale_controls": _family_metric}
 
 
 def write_figures(
@@ -109,16 +358,18 @@ def write_figures(
     written: list[Path] = []
     best_of_run = report["evolution"]["best_of_run"]
     for family, labels in families(list(best_of_run)).items():
+        names = parameter_labels(store, labels)
+        by_setting = any(names[g] != g for g in labels)
         written.append(figures.fitness_boxplot(
-            {g: best_of_run[g] for g in labels}, directory / f"fitness_{slug(family)}.png",
-            title=f"best-of-run fitness: {family}"))
+            {names[g]: best_of_run[g] for g in labels}, directory / f"fitness_{slug(family)}.png",
+            title=f"best-of-run fitness: {family}",
+            xlabel="the setting in which the groups' configs differ" if by_setting else "group"))
     ev = store.evaluations
     for label, part in ev.groupby("group_label", sort=False):
-        per_gen = {str(g): rows["fitness"].to_numpy(dtype=float)
-                   for g, rows in part.groupby("generation", sort=True)}
-        written.append(figures.fitness_boxplot(
-            per_gen, directory / f"fitness_by_generation_{slug(str(label))}.png",
-            title=f"fitness per generation: {label}", ylabel="fitness"))
+        clean, penalised = _split_penalised(store, part)
+        written.append(figures.fitness_by_generation(
+            clean, penalised, directory / f"fitness_by_generation_{slug(str(label))}.png",
+            title=str(label)))
     written += _learning_curve_figures(store, directory, sigma=sigma, points=points,
                                        n_resamples=n_resamples, seed=seed)
     written += _speedup_figures(report, directory)
@@ -144,6 +395,77 @@ def write_figures(
     return written
 
 
+def _flat(config: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested config as dotted keys -> leaf values."""
+    if not isinstance(config, Mapping):
+        return {prefix: config} if prefix else {}
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        out.update(_flat(value, f"{prefix}{key}.") if isinstance(value, Mapping)
+                   else {f"{prefix}{key}": value})
+    return out
+
+
+#: Config keys that differ between groups without being the setting compared.
+_NOT_SETTINGS = ("group", "seed", "runs", "label", "name", "ray_address", "backend", "workers")
+
+
+def parameter_labels(store: Store, labels: list[str]) -> dict[str, str]:
+    """Group label -> the settings in which its runs' stored config differs from its family's
+    other groups (``mutation = 0.2``, one line each, the last key part where it is unique);
+    the group label where the configs do not say (no config, nothing or more than three
+    settings differ)."""
+    if "config" not in store.runs.columns or len(labels) < 2:
+        return {g: g for g in labels}
+    configs = {}
+    for g in labels:
+        rows = store.runs[store.runs["group_label"] == g]
+        configs[g] = _flat(rows["config"].iloc[0]) if len(rows) else {}
+    keys = sorted({k for c in configs.values() for k in c})
+    differing = [k for k in keys
+                 if not any(part in k.split(".")[-1] for part in _NOT_SETTINGS)
+                 and len({repr(c.get(k)) for c in configs.values()}) > 1]
+    if not differing or len(differing) > 3:
+        return {g: g for g in labels}
+    names = _short_keys(differing)
+    return {g: "\n".join(f"{names[k]} = {_setting_value(configs[g].get(k))}" for k in differing)
+            for g in labels}
+
+
+def _short_keys(keys: list[str]) -> dict[str, str]:
+    """Dotted key -> its last part where that is unique among ``keys``, else the full key."""
+    last = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: (tail if last.count(tail) == 1 else k) for k, tail in zip(keys, last, strict=True)}
+
+
+def _setting_value(value: Any) -> str:
+    return "--" if value is None else f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _split_penalised(store: Store, part: Any) -> tuple[dict[int, np.ndarray],
+                                                       dict[int, np.ndarray]]:
+    """Per generation, the fitness of the trees without a domain penalty and of those with
+    one (``domain`` component > 0 under ``fitness.domain = penalty``, the default)."""
+    configs = (dict(zip(store.runs["run_id"].astype(int), store.runs["config"]))
+               if "config" in store.runs.columns else {})
+    clean: dict[int, np.ndarray] = {}
+    penalised: dict[int, np.ndarray] = {}
+    for gen, rows in part.groupby("generation", sort=True):
+        mask = np.array([_is_penalised(c, configs.get(int(r)))
+                         for c, r in zip(rows["components"], rows["run_id"], strict=True)],
+                        dtype=bool)
+        fitness = rows["fitness"].to_numpy(dtype=float)
+        clean[int(gen)], penalised[int(gen)] = fitness[~mask], fitness[mask]
+    return clean, penalised
+
+
+def _is_penalised(components: Any, config: Any) -> bool:
+    fitness = config.get("fitness") if isinstance(config, Mapping) else None
+    mode = fitness.get("domain", "penalty") if isinstance(fitness, Mapping) else "penalty"
+    domain = components.get("domain") if isinstance(components, Mapping) else None
+    return mode == "penalty" and isinstance(domain, (int, float)) and domain > 0
+
+
 def _learning_curve_figures(
     store: Store, directory: Path, *, sigma: float, points: int, n_resamples: int, seed: int
 ) -> list[Path]:
@@ -164,16 +486,25 @@ def _learning_curve_figures(
             ])
             mean, low, high = curves.mean_band(runs, n_resamples=n_resamples, seed=seed)
             bands[g] = (grid, mean, low, high)
+        counts = {g: int((rows["group_label"] == g).sum()) for g in groups}
+        spacing = float(grid[1] - grid[0]) if grid.size > 1 else 0.0
         written.append(figures.learning_curves(
             bands, directory / f"learning_curves_{slug(family)}.png",
-            title=f"learning curves ({TRAILING}): {family}",
-            ylabel="mean length of the last 100 training episodes (unshaped)"))
+            title=f"learning curves ({TRAILING}): {family}", counts=counts,
+            ylabel="mean length of the last 100 training episodes (unshaped)",
+            band=f"95% percentile bootstrap CI of the mean over the runs "
+                 f"({n_resamples} resamples)",
+            note=f"curves Gaussian-smoothed: sigma = {sigma:g} grid points "
+                 f"= {sigma * spacing:,.0f} steps, {points} points"))
         evals = _eval_bands(rows, groups, grid, n_resamples=n_resamples, seed=seed)
         if evals:
             written.append(figures.learning_curves(
                 evals, directory / f"eval_curves_{slug(family)}.png",
-                title=f"greedy evaluation (eval): {family}",
-                ylabel="mean length of the greedy evaluation episodes"))
+                title=f"greedy evaluation (eval): {family}", counts=counts,
+                ylabel="mean length of the greedy evaluation episodes",
+                band=f"95% percentile bootstrap CI of the mean over the runs "
+                     f"({n_resamples} resamples)",
+                note="not smoothed: the latest evaluation at each step"))
     return written
 
 

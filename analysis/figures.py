@@ -32,23 +32,106 @@ def _save(fig: Any, path: str | Path) -> Path:
     return path
 
 
+def _box_legend(ax: Any, *, boxed: bool, single: bool) -> None:
+    """A legend that says what the box plot's marks are (only the marks drawn)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(facecolor="white", edgecolor="black", label="box: quartiles; whiskers: 1.5 IQR"),
+        Line2D([], [], color="tab:orange", label="median"),
+        Line2D([], [], marker="^", color="tab:green", linestyle="none", label="mean"),
+        Line2D([], [], marker="o", markerfacecolor="none", markeredgecolor="black",
+               linestyle="none", label="outlier (beyond the whiskers)"),
+        Line2D([], [], marker="o", color="tab:blue", alpha=0.6, markersize=4, linestyle="none",
+               label="one value each"),
+    ] if boxed else []
+    if single:
+        handles.append(Line2D([], [], marker="D", color="tab:red", linestyle="none",
+                              label="group of one run: no box, no spread"))
+    ax.legend(handles=handles, fontsize="x-small", loc="best", framealpha=0.85)
+
+
+def _draw_boxes(ax: Any, data: Sequence[np.ndarray], positions: Sequence[float]
+                ) -> tuple[bool, bool]:
+    """Boxes (with means) for the groups with two values or more; a group of one is a red
+    diamond alone. Returns whether any group had a box, and whether any had one value."""
+    boxed = [(p, v) for p, v in zip(positions, data, strict=True) if v.size >= 2]
+    if boxed:
+        ax.boxplot([v for _, v in boxed], positions=[p for p, _ in boxed], showmeans=True,
+                   widths=0.6, manage_ticks=False)
+    single = False
+    for p, values in zip(positions, data, strict=True):
+        if values.size == 1:
+            single = True
+            ax.scatter([p], values, marker="D", s=30, color="tab:red", zorder=4)
+        elif values.size:
+            jitter = np.linspace(-0.08, 0.08, values.size)
+            ax.scatter(p + jitter, values, s=12, alpha=0.6, color="tab:blue", zorder=3)
+    return bool(boxed), single
+
+
 def fitness_boxplot(
     samples: Mapping[str, Sequence[float]], path: str | Path, *, title: str = "",
-    ylabel: str = "best-of-run fitness",
+    ylabel: str = "best-of-run fitness", xlabel: str = "group",
 ) -> Path:
-    """One box per group (label -> values (n_g,)), the points drawn over it."""
+    """One box per group (label -> values (n_g,)), the points drawn over it, each tick labelled
+    with its run count; a group of one run gets no box (a red diamond, and the legend says so).
+    """
     plt = _pyplot()
     labels = list(samples)
-    fig, ax = plt.subplots(figsize=(min(16.0, max(4.0, 0.8 * len(labels) + 2)), 4))
     data = [np.asarray(samples[k], dtype=float) for k in labels]
-    ax.boxplot(data, tick_labels=labels, showmeans=True)
-    for i, values in enumerate(data, start=1):
-        jitter = np.linspace(-0.08, 0.08, values.size) if values.size > 1 else np.zeros(1)
-        ax.scatter(i + jitter, values, s=12, alpha=0.6, color="tab:blue", zorder=3)
+    fig, ax = plt.subplots(figsize=(min(16.0, max(6.0, 1.3 * len(labels) + 2)), 4.5))
+    positions = list(range(1, len(labels) + 1))
+    boxed, single = _draw_boxes(ax, data, positions)
+    long = len(labels) > 5 or max((len(line) for k in labels for line in k.split("\n")),
+                                  default=0) > 14
+    ax.set_xticks(positions, [f"{k}\n(n = {v.size})" for k, v in zip(labels, data, strict=True)],
+                  rotation=25 if long else 0, ha="right" if long else "center", fontsize="small")
+    ax.set_xlim(0.4, len(labels) + 0.6)
     _symlog_if_outlying(ax, np.concatenate(data) if data else np.zeros(0))
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
+    _box_legend(ax, boxed=boxed, single=single)
+    return _save(fig, path)
+
+
+def fitness_by_generation(
+    clean: Mapping[int, Sequence[float]], penalised: Mapping[int, Sequence[float]],
+    path: str | Path, *, title: str = "",
+) -> Path:
+    """Population fitness per generation, the trees without a domain penalty (top, linear
+    axis) apart from the penalised ones (bottom, symmetric-log axis: penalties reach -1e8 and
+    would squash the rest), each panel titled with its tree count.
+
+    Args:
+        clean, penalised: generation -> fitness values of that generation's trees.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    plt = _pyplot()
+    gens = sorted(set(clean) | set(penalised))
+    panels = [(clean, "trees without a domain penalty"),
+              (penalised, "domain-penalised trees (symmetric-log axis)")]
+    panels = [(d, name) for d, name in panels if any(len(v) for v in d.values())]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(min(16.0, max(7.0, 0.45 * len(gens) + 3)),
+                                                      3.6 * len(panels)), sharex=True,
+                             squeeze=False)
+    for ax, (part, name) in zip(axes[:, 0], panels, strict=True):
+        data = [np.asarray(part.get(g, ()), dtype=float) for g in gens]
+        n = sum(v.size for v in data)
+        boxed, single = _draw_boxes(ax, data, gens)
+        _symlog_if_outlying(ax, np.concatenate(data))
+        ax.set_ylabel("fitness")
+        ax.set_title(f"{title}: {name}, {n} in all" if title else f"{name}, {n} in all",
+                     fontsize="medium")
+        ax.grid(axis="y", alpha=0.3)
+        _box_legend(ax, boxed=boxed, single=single)
+    axes[-1, 0].xaxis.set_major_locator(MaxNLocator(integer=True, nbins=15))
+    axes[-1, 0].set_xlim(min(gens) - 0.6, max(gens) + 0.6)
+    axes[-1, 0].set_xlabel("generation")
     return _save(fig, path)
 
 
@@ -67,24 +150,35 @@ def _symlog_if_outlying(ax: Any, values: np.ndarray) -> None:
 def learning_curves(
     curves: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], path: str | Path,
     *, title: str = "", ylabel: str = "episode length (unshaped)", threshold: float | None = 475.0,
+    band: str = "95% bootstrap CI over the runs", note: str = "",
+    counts: Mapping[str, int] | None = None,
 ) -> Path:
-    """Mean learning curve per group with its CI band.
+    """Mean learning curve per group with its CI band; the legend names the groups (with their
+    run counts), the band and the threshold line; ``note`` (how the curves were smoothed) is
+    written under the axis.
 
     Args:
         curves: label -> (steps (m,), mean (m,), low (m,), high (m,)), already smoothed.
     """
+    from matplotlib.patches import Patch
+
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for label, (steps, mean, low, high) in curves.items():
-        line, = ax.plot(steps, mean, label=label)
+        n = (counts or {}).get(label)
+        shown = label if n is None else f"{label} (n = {n}{': one run, no band' if n == 1 else ''})"
+        line, = ax.plot(steps, mean, label=shown)
         ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+    handles, _ = ax.get_legend_handles_labels()
+    handles.append(Patch(facecolor="grey", alpha=0.3, label=f"band: {band}"))
     if threshold is not None:
-        ax.axhline(threshold, color="grey", linestyle="--", linewidth=0.8)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
+        handles.append(ax.axhline(threshold, color="grey", linestyle="--", linewidth=0.8,
+                                  label=f"threshold ({threshold:g})"))
+    ax.set_xlabel("env steps" + (f"\n{note}" if note else ""), fontsize="small")
+    ax.set_ylabel(ylabel, fontsize="small")
+    ax.set_title(title, fontsize="medium")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(handles=handles, fontsize="x-small", loc="lower right")
     return _save(fig, path)
 
 
@@ -115,6 +209,7 @@ def speedups(
         ax.annotate(str(r.get("text", "")), (1.01, yi), xycoords=("axes fraction", "data"),
                     va="center", fontsize="small")
     ax.axvline(1.0, color="grey", linestyle="--", linewidth=0.8)
+    _speedup_legend(ax)
     ax.set_yticks(y, [f"{r['label']} ({r['metric']})" for r in rows], fontsize="small")
     ax.set_ylim(-0.6, len(rows) - 0.4)
     ax.set_xscale("log")
@@ -123,6 +218,18 @@ def speedups(
     ax.set_title(title)
     ax.grid(axis="x", alpha=0.3)
     return _save(fig, path)
+
+
+def _speedup_legend(ax: Any) -> None:
+    """What the speedup chart's marks are."""
+    from matplotlib.lines import Line2D
+
+    ax.legend(handles=[
+        Line2D([], [], marker="o", color="tab:blue", label="ratio of KM medians, 95% bootstrap CI"),
+        Line2D([], [], marker="|", markersize=12, color="tab:red", linestyle="none",
+               label="largest speedup the metric can show (its floor)"),
+        Line2D([], [], color="grey", linestyle="--", linewidth=0.8, label="1: no speedup"),
+    ], fontsize="x-small", loc="best", framealpha=0.85)
 
 
 def validity_scatter(
@@ -162,6 +269,7 @@ def validity_scatter(
                 # symlog's automatic limits run decades past the data
                 ax.set_xlim(x.min() - 0.3 * abs(x.min()) - 0.2 * thresh,
                             x.max() + 0.3 * abs(x.max()) + 0.2 * thresh)
+                ax.set_xticks(_symlog_ticks(*ax.get_xlim(), thresh))
         ax.set_title(str(panel.get("title", "")), fontsize="small")
         ax.set_xlabel(xlabel, fontsize="small")
         ax.set_ylabel(ylabel, fontsize="small")
@@ -171,6 +279,18 @@ def validity_scatter(
         ax.set_axis_off()
     fig.suptitle(title, fontsize="medium")
     return _save(fig, path)
+
+
+def _symlog_ticks(low: float, high: float, thresh: float, most: int = 7) -> list[float]:
+    """Ticks for a symmetric-log axis over [low, high]: 0 and whole decades beyond 10 x the
+    linear range (closer decades overprint 0), every k-th decade so at most ``most`` remain."""
+    first = int(np.ceil(np.log10(10 * thresh)))
+    sides = []
+    for sign, end in ((-1.0, -low), (1.0, high)):
+        last = int(np.floor(np.log10(end))) if end >= 10 ** first else first - 1
+        sides.append([sign * 10.0 ** k for k in range(first, last + 1)])
+    step = max(1, -(-(len(sides[0]) + len(sides[1])) // max(1, most - 1)))
+    return sorted(sides[0][::-1][::step] + [0.0] + sides[1][::step])
 
 
 def _finite(value: Any) -> float | None:
@@ -192,7 +312,11 @@ def over_generations(
             if part["run_id"].nunique() > 1:
                 ax.fill_between(agg.index, agg["min"], agg["max"], color=line.get_color(),
                                 alpha=0.15, linewidth=0)
-        _symlog_if_outlying(ax, table[column].to_numpy(dtype=float))
+        values = table[column].to_numpy(dtype=float)
+        if not np.isfinite(values).any():  # e.g. semantic diversity under --no-semantic
+            ax.text(0.5, 0.5, "not computed", transform=ax.transAxes, ha="center",
+                    va="center", color="grey")
+        _symlog_if_outlying(ax, values)
         ax.set_ylabel(column.replace("_", " "), fontsize="small")
         ax.grid(alpha=0.3)
     from matplotlib.ticker import MaxNLocator
@@ -251,12 +375,15 @@ def draw_tree(tree: Any, path: str | Path, *, title: str = "") -> Path:
     pos = tree_positions(g)
     leaves = sum(1 for n in g.nodes if g.out_degree(n) == 0)
     layers = len({y for _, y in pos.values()})
-    fig, ax = plt.subplots(figsize=(min(24.0, max(4.0, 0.8 * leaves + 1)),
+    widest = max((len(str(d)) for _, d in g.nodes(data="label")), default=1)
+    fig, ax = plt.subplots(figsize=(min(24.0, max(4.0, (0.5 + 0.08 * widest) * leaves + 1)),
                                     min(16.0, 0.9 * layers + 1)))
     nx.draw_networkx_edges(g, pos, ax=ax, arrows=False)
-    nx.draw_networkx_nodes(g, pos, ax=ax, node_color="white", edgecolors="black", node_size=650)
+    # each label in its own rounded box, sized to the text (a fixed circle lets long
+    # constants spill out)
     nx.draw_networkx_labels(g, pos, labels=nx.get_node_attributes(g, "label"), ax=ax,
-                            font_size=7)
+                            font_size=8, bbox={"boxstyle": "round,pad=0.3",
+                                               "facecolor": "white", "edgecolor": "black"})
     ax.set_title(title, fontsize="small")
     ax.set_axis_off()
     ax.margins(0.08)

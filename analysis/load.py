@@ -316,11 +316,22 @@ def _validated(frame: pd.DataFrame, table: str, path: Path) -> pd.DataFrame:
                 out[column] = frame[column].astype(_SCALAR_DTYPES[kind])
         else:
             out[DECODED_AS[column]] = _decode_json(frame, table, column, kind, path)
+    if table == "runs":
+        out["config"] = [_config_of_today(c) for c in out["config"]]
     twice = out.duplicated(list(ROW_KEYS[table])).to_numpy()
     if twice.any():
         row = _row(out, table, int(np.flatnonzero(twice)[0]))
         raise AnalysisError(f"{path}: {table} holds two rows with {row}; expected one")
     return out
+
+
+def _config_of_today(config: Any) -> Any:
+    """A run's config in today's shape: ``symreward train`` runs stored before their training
+    config moved to ``rl`` (the key experiment runs use) kept it under ``config``."""
+    if (isinstance(config, dict) and config.get("command") == "train" and "rl" not in config
+            and isinstance(config.get("config"), dict)):
+        return {**{k: v for k, v in config.items() if k != "config"}, "rl": config["config"]}
+    return config
 
 
 def _bad_int(values: pd.Series, *, nullable: bool) -> np.ndarray:

@@ -173,10 +173,19 @@ def _summary(values: np.ndarray, *, with_ci: bool, n_resamples: int, seed: int) 
         "n": int(values.size), "median": float(np.median(values)), "mean": float(np.mean(values)),
         "max": float(np.max(values)), "iqm": stats.iqm(values),
     }
-    if with_ci:
+    if with_ci and values.size < 2:  # a bootstrap of one value is that value: no interval
+        out["iqm_ci_low"] = out["iqm_ci_high"] = None
+    elif with_ci:
         est = stats.iqm_ci(values, n_resamples=n_resamples, seed=seed)
         out["iqm_ci_low"], out["iqm_ci_high"] = est.ci_low, est.ci_high
     return out
+
+
+def _warn_one_run(section: str, label: str, n: int, warn: Callable[[str], None]) -> None:
+    """Warn that a group's summary rests on one run (no CI, no box in the figures)."""
+    if n == 1:
+        warn(f"{section}: group {label!r} has one run only: no confidence interval and no "
+             f"spread (n/a); add seeds to compare it")
 
 
 def _compare_families(
@@ -193,7 +202,8 @@ def _compare_families(
 
 
 def _evolution_section(
-    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float
+    store: Store, *, with_stats: bool, n_resamples: int, seed: int, alpha: float,
+    warn: Callable[[str], None] = lambda _msg: None,
 ) -> dict[str, Any]:
     ev = store.evaluations
     if ev.empty:
@@ -201,6 +211,7 @@ def _evolution_section(
     best_of_run: dict[str, np.ndarray] = {}
     for label, part in ev.groupby("group_label", sort=False):
         best_of_run[str(label)] = part.groupby("run_id")["fitness"].max().to_numpy(dtype=float)
+        _warn_one_run("evolution", str(label), best_of_run[str(label)].size, warn)
     summary = [
         {"group": label, "family": family_of(label),
          **_summary(v, with_ci=with_stats, n_resamples=n_resamples, seed=seed)}
@@ -328,6 +339,7 @@ def _training_section(
     for label in groups:
         part = m[m["group"] == label]
         rows = tr[tr["group_label"] == label]
+        _warn_one_run("training", label, len(part), warn)
         entry: dict[str, Any] = {
             "group": label, "family": family_of(label), "metric": TRAILING,
             "algo": ",".join(sorted(set(map(str, rows["algo"])))),
@@ -489,6 +501,8 @@ def build_report(
         for c in rows:
             c["best"] = infos[c["best_expr"]].display
             c["representative"] = infos[c["representative_expr"]].display
+            c["best_latex"] = infos[c["best_expr"]].latex
+            c["representative_latex"] = infos[c["representative_expr"]].latex
     diversity_rows, diversity_groups = guarded(
         "diversity", lambda: _diversity_section(store, semantic=semantic, progress=progress),
         ([], []))
@@ -507,7 +521,7 @@ def build_report(
         "diversity": diversity_rows,
         "diversity_by_group": diversity_groups,
         "evolution": _evolution_section(store, with_stats=with_stats, n_resamples=n_resamples,
-                                        seed=seed, alpha=alpha),
+                                        seed=seed, alpha=alpha, warn=warnings.append),
         "training": _training_section(store, with_stats=with_stats, n_resamples=n_resamples,
                                       seed=seed, alpha=alpha, warn=warnings.append),
         "validity": guarded("validity", lambda: _validity_section(
@@ -529,6 +543,15 @@ def _ci_text(low: Any, high: Any) -> str:
     if low is None or high is None:
         return ""
     return f"[{_num(low)}, {_num(high)}]"
+
+
+def _ci_cell(row: Mapping[str, Any], prefix: str) -> str:
+    """``[low, high]`` of ``<prefix>_ci_low/high``; "n/a" where the CI was asked for but is
+    undefined (a group of one run), "" where it was not computed (no --stats)."""
+    low, high = row.get(f"{prefix}_ci_low"), row.get(f"{prefix}_ci_high")
+    if f"{prefix}_ci_low" in row and (low is None or high is None):
+        return "n/a"
+    return _ci_text(low, high)
 
 
 def _num(value: Any) -> str:
@@ -572,7 +595,7 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
          "bloat", "size_fitness_cov", "parsimony_coef"], {"group_label": "group"})
     evo = report["evolution"]
     add("evolution_summary",
-        [{**r, "iqm_ci": _ci_text(r.get("iqm_ci_low"), r.get("iqm_ci_high"))}
+        [{**r, "iqm_ci": _ci_cell(r, "iqm")}
          for r in evo["summary"]],
         ["group", "n", "median", "iqm", "iqm_ci", "mean", "max"],
         {"iqm_ci": "IQM 95% CI", "n": "runs"})
@@ -582,8 +605,7 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
     tr = report["training"]
     add("training_summary",
         [{**r, "success_ci": _ci_text(r["success_ci_low"], r["success_ci_high"]),
-          "final_ci": _ci_text(r.get("final_iqm_ci_low"), r.get("final_iqm_ci_high")),
-          "auc_ci": _ci_text(r.get("auc_iqm_ci_low"), r.get("auc_iqm_ci_high")),
+          "final_ci": _ci_cell(r, "final_iqm"), "auc_ci": _ci_cell(r, "auc_iqm"),
           **_censored_texts(r)}
          for r in tr["summary"]],
         ["group", "algo", "env", "n", "successes", "success_rate", "success_ci", "km_median",

@@ -14,20 +14,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from analysis.errors import AnalysisError
+from symreward.canonical import PROBE_HIGH, PROBE_LOW
 
-# x, v, theta, omega: the region CartPole visits before an episode terminates, with a margin
-_LOW = (-2.4, -2.5, -0.2095, -3.0)
-_HIGH = (2.4, 2.5, 0.2095, 3.0)
+from analysis.errors import AnalysisError
 
 
 def probe_states(*, n: int = 256, seed: int = 0) -> np.ndarray:
-    """Fixed probe states, shape (n, 4) float64 (x, v, theta, omega), uniform in the CartPole box.
+    """Fixed probe states, shape (n, 4) float64 (x, v, theta, omega), uniform in the probe box
+    of the canonical keys (:data:`symreward.canonical.PROBE_LOW` / ``PROBE_HIGH``).
 
     The first state is the upright rest state (all zeros).
     """
     rng = np.random.default_rng(seed)
-    lo, hi = np.array(_LOW), np.array(_HIGH)
+    lo, hi = np.array(PROBE_LOW), np.array(PROBE_HIGH)
     states = lo + (hi - lo) * rng.random((n, 4))
     states[0] = 0.0
     return states

@@ -1,13 +1,29 @@
 """symreward: reward shaping discovered by genetic programming.
 
 Importing the package registers the batched CartPole and its variants with gymnasium
-(``symreward/CartPole-v1``, ``symreward/CartPole-<Variant>-v1``).
+(``symreward/CartPole-v1``, ``symreward/CartPole-<Variant>-v1``). The Python API
+(:mod:`symreward.api`: ``evolve``, ``train``, ``open_store``, ``analyze``) loads on first use, so
+this import stays light.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 __version__ = "0.1.0"
 
 from symreward.envs.registration import register_gymnasium_envs as _register_gymnasium_envs
 
 _register_gymnasium_envs()
+
+__all__ = ["__version__", "analyze", "evolve", "open_store", "train"]
+
+_API = {"analyze", "evolve", "open_store", "train"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        from symreward import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'symreward' has no attribute {name!r}")

@@ -22,21 +22,24 @@ import numpy as np
 
 from symreward.config import RunConfig, to_dict
 
-__all__ = ["KEY_VERSION", "probe_states", "canonical_key", "key_from_values", "evaluation_fingerprint"]
+__all__ = ["KEY_VERSION", "PROBE_LOW", "PROBE_HIGH", "probe_states", "canonical_key",
+           "key_from_values", "evaluation_fingerprint"]
 
 KEY_VERSION = "sem1"
 _PROBE_SEED = 20_240_515
 _PROBE_COUNT = 256
-# x, v, theta, omega: the region CartPole visits before an episode terminates, plus a margin
-_PROBE_LOW = (-2.4, -2.5, -0.2095, -3.0)
-_PROBE_HIGH = (2.4, 2.5, 0.2095, 3.0)
+PROBE_LOW: tuple[float, ...] = (-2.4, -2.5, -0.2095, -3.0)
+PROBE_HIGH: tuple[float, ...] = (2.4, 2.5, 0.2095, 3.0)
+"""The probe-state box (x, v, theta, omega): the region CartPole visits before an episode
+terminates, plus a margin. Canonical keys and the analysis's behaviour distances
+(:mod:`analysis.semantics`) both sample it."""
 
 
 @functools.cache
 def _probes(n_vars: int) -> np.ndarray:
     rng = np.random.default_rng(_PROBE_SEED)
-    lo = np.array(_PROBE_LOW + (-1.0,) * max(0, n_vars - 4))[:n_vars]
-    hi = np.array(_PROBE_HIGH + (1.0,) * max(0, n_vars - 4))[:n_vars]
+    lo = np.array(PROBE_LOW + (-1.0,) * max(0, n_vars - 4))[:n_vars]
+    hi = np.array(PROBE_HIGH + (1.0,) * max(0, n_vars - 4))[:n_vars]
     states = lo + (hi - lo) * rng.random((_PROBE_COUNT, n_vars))
     states[0] = 0.0  # the upright rest state
     states.setflags(write=False)
@@ -76,6 +79,8 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
     training = to_dict(cfg)["training"]
     training.pop("max_batch", None)
     algo = training["algo"]
+    if training["dqn"].get("max_grad_norm") is None:  # unclipped: what DQN did before the key
+        training["dqn"].pop("max_grad_norm", None)
     fitness = to_dict(cfg)["fitness"]
     schedule, domain = fitness.pop("schedule"), fitness.pop("domain")
     relevant = {

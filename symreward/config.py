@@ -12,9 +12,11 @@ In a TOML file the same keys are tables::
     [training.ppo]
     learning_rate = 3e-4
 
-Every key and value is checked; a :class:`ConfigError` names the offending key. The resolved
-config serialises to JSON (:func:`to_json`), which the store keeps with every run, and loads back
-with :func:`from_dict`.
+The ``[training.ppo]`` / ``[training.dqn]`` tables are the trainers' own hyperparameter classes
+(:class:`symreward.hyperparams.PPOHyperparams` / ``DQNHyperparams``), declared once there with
+their rules. Every key and value is checked; a :class:`ConfigError` names the offending key.
+The resolved config serialises to JSON (:func:`to_json`), which the store keeps with every run,
+and loads back with :func:`from_dict`.
 """
 
 from __future__ import annotations
@@ -24,11 +26,22 @@ import difflib
 import json
 import math
 import tomllib
+import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from symreward.hyperparams import (
+    FINAL_STEPS,
+    DQNHyperparams,
+    EvalConfig,
+    FieldError,
+    PPOHyperparams,
+    rule,
+    rule_problem,
+)
 
 __all__ = [
     "ConfigError",
@@ -37,8 +50,8 @@ __all__ = [
     "MAX_BATCH",
     "SearchConfig",
     "FitnessConfig",
-    "PPOSection",
-    "DQNSection",
+    "PPOHyperparams",
+    "DQNHyperparams",
     "TrainingConfig",
     "RunConfig",
     "QUICK_PRESET",
@@ -79,32 +92,27 @@ MAX_BATCH: int = 4096
 as many seeds at once."""
 
 
-def _meta(check: str = "", doc: str = "", most: int | None = None) -> dict[str, Any]:
-    """Field metadata: ``check`` a rule of :func:`_check`, ``most`` an upper bound (inclusive)."""
-    return {"check": check, "doc": doc, "most": most}
-
-
 @dataclass(frozen=True)
 class SearchConfig:
     """The GP search (thesis 5.2.3; defaults are the final setup A1/A2/A4: 500 x 15, k=5)."""
 
-    population: int = field(default=500, metadata=_meta(">=2", most=MAX_POPULATION))
-    generations: int = field(default=15, metadata=_meta(">=1"))
-    tournament: int = field(default=5, metadata=_meta(">=1"))
-    mutation: float = field(default=0.3, metadata=_meta("prob", "varAnd mutation probability"))
-    crossover: float = field(default=0.5, metadata=_meta("prob", "varAnd crossover probability"))
-    elitism: int = field(default=0, metadata=_meta(">=0", "best individuals copied unchanged"))
-    init_min_depth: int = field(default=1, metadata=_meta(">=0", "genHalfAndHalf min_"))
-    init_max_depth: int = field(default=3, metadata=_meta(">=0", "genHalfAndHalf max_"))
-    mut_min_depth: int = field(default=0, metadata=_meta(">=0", "mutUniform genFull min_"))
-    mut_max_depth: int = field(default=2, metadata=_meta(">=0", "mutUniform genFull max_"))
-    max_depth: int = field(default=17, metadata=_meta(">=1", "staticLimit on both operators"))
+    population: int = field(default=500, metadata=rule(">=2", most=MAX_POPULATION))
+    generations: int = field(default=15, metadata=rule(">=1"))
+    tournament: int = field(default=5, metadata=rule(">=1"))
+    mutation: float = field(default=0.3, metadata=rule("prob", "varAnd mutation probability"))
+    crossover: float = field(default=0.5, metadata=rule("prob", "varAnd crossover probability"))
+    elitism: int = field(default=0, metadata=rule(">=0", "best individuals copied unchanged"))
+    init_min_depth: int = field(default=1, metadata=rule(">=0", "genHalfAndHalf min_"))
+    init_max_depth: int = field(default=3, metadata=rule(">=0", "genHalfAndHalf max_"))
+    mut_min_depth: int = field(default=0, metadata=rule(">=0", "mutUniform genFull min_"))
+    mut_max_depth: int = field(default=2, metadata=rule(">=0", "mutUniform genFull max_"))
+    max_depth: int = field(default=17, metadata=rule(">=1", "staticLimit on both operators"))
     seed_exprs: tuple[str, ...] = field(
-        default=(), metadata=_meta("", "manual individuals injected into the first population")
+        default=(), metadata=rule("", "manual individuals injected into the first population")
     )
     reuse: str = field(
         default="store",
-        metadata=_meta("choice:store,run,off", "reuse results of equivalent trees across ..."),
+        metadata=rule("choice:store,run,off", "reuse results of equivalent trees across ..."),
     )
 
 
@@ -143,66 +151,19 @@ class FitnessConfig:
     option existed).
     """
 
-    lambda_domain: float = field(default=25_000.0, metadata=_meta(">=0.0"))
-    lambda_const: float = field(default=1000.0, metadata=_meta(">=0.0"))
-    const_threshold: float = field(default=1e-6, metadata=_meta(">=0.0", "variance threshold"))
-    lambda_forgetting: float = field(default=0.0, metadata=_meta(">=0.0"))
-    lambda_volatility: float = field(default=0.0, metadata=_meta(">=0.0"))
-    domain_samples: int = field(default=1000, metadata=_meta(">=2"))
-    domain_seed: int = field(default=0, metadata=_meta(">=0"))
-    domain_low: tuple[float, ...] = field(default=(-4.8, -3.0, -0.418, -3.5), metadata=_meta("box"))
-    domain_high: tuple[float, ...] = field(default=(4.8, 3.0, 0.418, 3.5), metadata=_meta("box"))
-    domain: str = field(default="penalty", metadata=_meta(
+    lambda_domain: float = field(default=25_000.0, metadata=rule(">=0.0"))
+    lambda_const: float = field(default=1000.0, metadata=rule(">=0.0"))
+    const_threshold: float = field(default=1e-6, metadata=rule(">=0.0", "variance threshold"))
+    lambda_forgetting: float = field(default=0.0, metadata=rule(">=0.0"))
+    lambda_volatility: float = field(default=0.0, metadata=rule(">=0.0"))
+    domain_samples: int = field(default=1000, metadata=rule(">=2"))
+    domain_seed: int = field(default=0, metadata=rule(">=0"))
+    domain_low: tuple[float, ...] = field(default=(-4.8, -3.0, -0.418, -3.5), metadata=rule("box"))
+    domain_high: tuple[float, ...] = field(default=(4.8, 3.0, 0.418, 3.5), metadata=rule("box"))
+    domain: str = field(default="penalty", metadata=rule(
         "choice:penalty,clip,off", "how the [0, 1] range is enforced"))
-    schedule: str = field(default="final", metadata=_meta(
+    schedule: str = field(default="final", metadata=rule(
         "choice:final,compressed", "final: the fitness run is the start of the final training"))
-
-
-@dataclass(frozen=True)
-class PPOSection:
-    """PPO hyperparameters (appendix A.2). ``total_timesteps`` comes from ``training.phases``."""
-
-    num_envs: int = field(default=4, metadata=_meta(">=1"))
-    num_steps: int = field(default=128, metadata=_meta(">=1"))
-    num_minibatches: int = field(default=4, metadata=_meta(">=1"))
-    update_epochs: int = field(default=4, metadata=_meta(">=1"))
-    learning_rate: float = field(default=2.5e-4, metadata=_meta(">0.0"))
-    anneal_lr: bool = True
-    gamma: float = field(default=0.99, metadata=_meta("prob"))
-    gae_lambda: float = field(default=0.95, metadata=_meta("prob"))
-    clip_coef: float = field(default=0.2, metadata=_meta(">=0.0"))
-    ent_coef: float = field(default=0.01, metadata=_meta(">=0.0"))
-    vf_coef: float = field(default=0.25, metadata=_meta(">=0.0"))
-    max_grad_norm: float = field(default=0.5, metadata=_meta(">0.0"))
-    norm_adv: bool = True
-    clip_vloss: bool = True
-    hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
-    adam_eps: float = field(default=1e-5, metadata=_meta(">0.0"))
-    precision: str = field(default="auto", metadata=_meta(
-        "choice:auto,bf16,fp32", "hidden matmuls of the fused CPU kernels; auto = bf16 where "
-        "the CPU has AMX or AVX512-BF16 (the resolved value is stored with each run)"))
-
-
-@dataclass(frozen=True)
-class DQNSection:
-    """DQN hyperparameters (appendix A.1). ``total_timesteps`` comes from ``training.phases``."""
-
-    num_envs: int = field(default=1, metadata=_meta(">=1"))
-    buffer_size: int = field(default=10_000, metadata=_meta(">=1"))
-    batch_size: int = field(default=128, metadata=_meta(">=1"))
-    learning_rate: float = field(default=2.5e-4, metadata=_meta(">0.0"))
-    gamma: float = field(default=0.99, metadata=_meta("prob"))
-    train_frequency: int = field(default=10, metadata=_meta(">=1"))
-    target_network_frequency: int = field(default=100, metadata=_meta(">=1"))
-    start_e: float = field(default=1.0, metadata=_meta("prob"))
-    end_e: float = field(default=0.1, metadata=_meta("prob"))
-    exploration_fraction: float = field(default=0.2, metadata=_meta("prob"))
-    learning_starts: int = field(default=10_000, metadata=_meta(">=0"))
-    hidden: tuple[int, ...] = field(default=(64, 64), metadata=_meta("hidden"))
-    adam_eps: float = field(default=1e-8, metadata=_meta(">0.0"))
-    precision: str = field(default="auto", metadata=_meta(
-        "choice:auto,bf16,fp32", "hidden matmuls of the fused CPU kernels; auto = bf16 where "
-        "the CPU has AMX or AVX512-BF16 (the resolved value is stored with each run)"))
 
 
 @dataclass(frozen=True)
@@ -229,29 +190,29 @@ class TrainingConfig:
     ``fitness.schedule = "final"`` each fitness run is its first ``phases`` phases.
     """
 
-    algo: str = field(default="ppo", metadata=_meta("choice:ppo,dqn"))
-    phases: int = field(default=50, metadata=_meta(">=1"))
-    dqn_phase_steps: int = field(default=512, metadata=_meta(">=1"))
-    shaping_clip: tuple[float, ...] = field(default=(), metadata=_meta("clip"))
-    shaping_mode: str = field(default="additive", metadata=_meta(
+    algo: str = field(default="ppo", metadata=rule("choice:ppo,dqn"))
+    phases: int = field(default=50, metadata=rule(">=1"))
+    dqn_phase_steps: int = field(default=512, metadata=rule(">=1"))
+    shaping_clip: tuple[float, ...] = field(default=(), metadata=rule("clip"))
+    shaping_mode: str = field(default="additive", metadata=rule(
         "choice:additive,potential", "additive: r + f(s'); potential: r + gamma*f(s') - f(s)"))
-    final_steps: int = field(default=500_000, metadata=_meta(
+    final_steps: int = field(default=FINAL_STEPS, metadata=rule(
         ">=1", "env steps of the final training (fitness.schedule = final)"))
-    device: str = field(default="cpu", metadata=_meta("nonempty", "cpu, cuda or cuda:N"))
-    eval_every: int = field(default=5120, metadata=_meta(
+    device: str = field(default="cpu", metadata=rule("nonempty", "cpu, cuda or cuda:N"))
+    eval_every: int = field(default=EvalConfig.every, metadata=rule(
         ">=0", "final trainings (experiments B, C): greedy evaluation every N env steps, 0 = off;"
         " fitness runs never evaluate"))
-    eval_episodes: int = field(default=5, metadata=_meta(
+    eval_episodes: int = field(default=EvalConfig.episodes, metadata=rule(
         ">=1", "episodes per greedy evaluation of the final trainings"))
-    max_batch: int = field(default=64, metadata=_meta(">=1", most=MAX_BATCH))
-    backend: str = field(default="inprocess", metadata=_meta("choice:inprocess,processes,ray"))
-    workers: int = field(default=0, metadata=_meta(
+    max_batch: int = field(default=64, metadata=rule(">=1", most=MAX_BATCH))
+    backend: str = field(default="inprocess", metadata=rule("choice:inprocess,processes,ray"))
+    workers: int = field(default=0, metadata=rule(
         ">=0", "0 = one per usable CPU; at most the usable CPUs unless workers_force"))
-    workers_force: bool = field(default=False, metadata=_meta(
+    workers_force: bool = field(default=False, metadata=rule(
         "", "allow training.workers above the usable CPUs (evolve --force-workers)"))
     ray_address: str = ""
-    ppo: PPOSection = field(default_factory=PPOSection)
-    dqn: DQNSection = field(default_factory=DQNSection)
+    ppo: PPOHyperparams = field(default_factory=PPOHyperparams)
+    dqn: DQNHyperparams = field(default_factory=DQNHyperparams)
 
     @property
     def phase_steps(self) -> int:
@@ -270,12 +231,12 @@ class TrainingConfig:
 class RunConfig:
     """Everything one ``evolve`` / ``random-search`` invocation needs. Run seed = seed_base + i."""
 
-    env: str = field(default="CartPole", metadata=_meta("nonempty"))
-    runs: int = field(default=1, metadata=_meta(">=1"))
-    seed_base: int = field(default=42, metadata=_meta(
+    env: str = field(default="CartPole", metadata=rule("nonempty"))
+    runs: int = field(default=1, metadata=rule(">=1"))
+    seed_base: int = field(default=42, metadata=rule(
         ">=0", f"run i uses seed seed_base + i; seed_base + runs - 1 <= {MAX_SEED} (2**32 - 1)",
         most=MAX_SEED))
-    group: str = field(default="default", metadata=_meta("nonempty"))
+    group: str = field(default="default", metadata=rule("nonempty"))
     search: SearchConfig = field(default_factory=SearchConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
@@ -327,6 +288,9 @@ def _describe(value: Any) -> str:
 
 
 def _coerce(key: str, tp: Any, value: Any) -> Any:
+    optional = _optional_of(tp)
+    if optional is not None:
+        return None if value is None else _coerce(key, optional, value)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(key, f"expected true or false, got {_describe(value)}")
@@ -355,37 +319,19 @@ def _coerce(key: str, tp: Any, value: Any) -> Any:
     raise TypeError(f"unsupported config field type {tp!r}")  # pragma: no cover
 
 
-def _check(key: str, rule: str, value: Any) -> None:
-    if not rule:
-        return
-    if rule.startswith(">="):
-        bound = float(rule[2:])
-        if value < bound:
-            raise ConfigError(key, f"must be >= {rule[2:]}, got {value!r}")
-    elif rule.startswith(">"):
-        if value <= float(rule[1:]):
-            raise ConfigError(key, f"must be > {rule[1:]}, got {value!r}")
-    elif rule == "prob":
-        if not 0.0 <= value <= 1.0:
-            raise ConfigError(key, f"must be in [0, 1], got {value!r}")
-    elif rule.startswith("choice:"):
-        choices = rule[len("choice:"):].split(",")
-        if value not in choices:
-            raise ConfigError(key, f"must be one of {', '.join(choices)}; got {value!r}")
-    elif rule == "nonempty":
-        if not value.strip():
-            raise ConfigError(key, "must not be empty")
-    elif rule == "hidden":
-        if len(value) != 2 or any(v < 1 for v in value):
-            raise ConfigError(key, f"must be two positive integers (hidden layer widths), got {list(value)}")
-    elif rule == "clip":
-        if len(value) not in (0, 2) or (len(value) == 2 and not value[0] < value[1]):
-            raise ConfigError(key, f"must be [] or [low, high] with low < high, got {list(value)}")
-    elif rule == "box":
-        if len(value) != 4:
-            raise ConfigError(key, f"must list 4 bounds (x, v, theta, omega), got {list(value)}")
-    else:  # pragma: no cover
-        raise AssertionError(rule)
+def _optional_of(tp: Any) -> Any:
+    """``X`` of an ``X | None`` field type (stored JSON writes None as null), else None."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0]
+    return None
+
+
+def _check(key: str, check: str, value: Any) -> None:
+    problem = rule_problem(check, value)
+    if problem is not None:
+        raise ConfigError(key, problem)
 
 
 def _check_most(key: str, most: int | None, value: Any) -> None:
@@ -414,7 +360,10 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
         _check(key, fld.metadata.get("check", ""), value)
         _check_most(key, fld.metadata.get("most"), value)
         kwargs[name] = value
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except FieldError as exc:  # a rule across fields of a hyperparameter section
+        raise ConfigError(prefix + exc.field, exc.problem) from None
 
 
 def _cross_checks(cfg: RunConfig) -> None:
@@ -435,6 +384,11 @@ def _cross_checks(cfg: RunConfig) -> None:
             f"seed_base + runs - 1 must be <= {MAX_SEED} (run seeds seed numpy's 32-bit RNG), "
             f"got {cfg.seed_base} + {cfg.runs} - 1",
         )
+    for algo in ("ppo", "dqn"):
+        hidden = getattr(cfg.training, algo).hidden
+        if len(hidden) != 2:  # the thesis's networks, the shape the fused CPU kernels train
+            raise ConfigError(f"training.{algo}.hidden", "must be two positive integers "
+                              f"(hidden layer widths), got {list(hidden)}")
     f = cfg.fitness
     for i, (lo, hi) in enumerate(zip(f.domain_low, f.domain_high)):
         if not lo < hi:
@@ -452,12 +406,6 @@ def _cross_checks(cfg: RunConfig) -> None:
             f"must be >= the fitness run's {t.total_timesteps} steps (training.phases x "
             f"{t.phase_steps}) with fitness.schedule = final, got {t.final_steps}; "
             "or set fitness.schedule = compressed",
-        )
-    p = cfg.training.ppo
-    if (p.num_envs * p.num_steps) % p.num_minibatches:
-        raise ConfigError(
-            "training.ppo.num_minibatches",
-            f"must divide num_envs * num_steps = {p.num_envs * p.num_steps}",
         )
 
 
@@ -518,10 +466,11 @@ LEGACY_VALUES: Mapping[str, Any] = {
     "fitness.schedule": "compressed",
     "fitness.domain": "penalty",
     "training.shaping_mode": "additive",
-    "training.final_steps": 500_000,
+    "training.final_steps": FINAL_STEPS,
     # evaluation settings do not change a search; older configs read as today's defaults
-    "training.eval_every": 5120,
-    "training.eval_episodes": 5,
+    "training.eval_every": EvalConfig.every,
+    "training.eval_episodes": EvalConfig.episodes,
+    "training.dqn.max_grad_norm": None,  # no clipping, the only behaviour before it was a key
 }
 """What a config stored before a key existed meant by its absence: the behaviour of that time
 (e.g. fitness runs on their own, compressed schedule)."""

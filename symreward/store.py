@@ -1,6 +1,7 @@
 """The SQLite store: one file per study holding every run, evaluation, generation and checkpoint.
 
-The schema is the contract with the analysis layer (plan/INTERFACES.md); additions over it:
+The schema (``_SCHEMA`` below) is the contract with the analysis layer, which checks every
+column it reads (:mod:`analysis.load`); additions over the first version:
 
 * ``runs.eval_fingerprint`` (TEXT, NULL for ``train`` runs): :func:`symreward.canonical.
   evaluation_fingerprint` of the run, so equivalent trees reuse results across runs;

@@ -1,7 +1,7 @@
 """Small symreward stores for the analysis tests, written row by row against the store schema.
 
-The schema is the one in /work/plan/INTERFACES.md (symreward.store writes it); these helpers do not
-import the store writer, so the analysis tests pin the contract the analysis reads.
+The schema is the one symreward.store writes; these helpers do not import the store writer, so
+the analysis tests pin the contract the analysis reads (analysis.load.COLUMN_KINDS).
 """
 
 from __future__ import annotations

@@ -13,7 +13,6 @@ from click.testing import CliRunner
 import analysis_fixtures as F
 from analysis.commands import analyze, inspect_cmd
 
-pytest.importorskip("symreward.expr")
 
 FAST = ["--no-simplify", "--resamples", "200"]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -119,8 +118,10 @@ def test_latex_export_escapes_labels(tmp_path: Path) -> None:
     tex_dir = tmp_path / "tex"
     ok(run(analyze, db, "--stats", "--latex", tex_dir, *FAST))
     summary = (tex_dir / "training_summary.tex").read_text()
-    assert r"ppo/with\_shaping\#1" in summary and "with_shaping" not in summary
-    assert r"success 95\% CI" in summary and r"\toprule" in summary
+    # a family's rows follow its name (issue 14): the label's last part in the row
+    assert r"\textit{family ppo}" in summary and r"with\_shaping\#1 & " in summary
+    assert "with_shaping" not in summary
+    assert r"[95\% CI]" in summary and r"\toprule" in summary
     assert (tex_dir / "convergence_comparisons.tex").exists()
 
 
@@ -132,10 +133,9 @@ def test_latex_export_of_expressions(tmp_path: Path) -> None:
     conn.close()
     tex_dir = tmp_path / "tex"
     ok(run(analyze, tmp_path / "s.db", "--latex", tex_dir, "--no-simplify"))
-    math = (tex_dir / "best_expressions_math.tex").read_text()
-    assert r"$\theta \cdot \theta$" in math  # the tree's own LaTeX (not simplified)
     best = (tex_dir / "best_expressions.tex").read_text()
-    assert r"A1\_0" in best and "theta * theta" in best
+    assert r"$\theta \cdot \theta$" in best  # the tree's own LaTeX (not simplified)
+    assert r"A1\_0" in best
 
 
 def test_inspect_text_and_json(tmp_path: Path) -> None:

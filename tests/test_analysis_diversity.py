@@ -80,7 +80,6 @@ def test_generation_table_counts_unique_trees_and_keys(tmp_path: Path) -> None:
 
 
 def test_generation_table_bloat_follows_the_runs_generations(tmp_path: Path) -> None:
-    pytest.importorskip("symreward.expr")
     path = F.evolution_store(tmp_path / "s.db", groups={"a": 2}, generations=3, pop=4)
     store = open_store(path)
     table = diversity.generation_table(store.evaluations, store.generations, semantic=False)

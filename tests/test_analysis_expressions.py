@@ -5,13 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 import analysis_fixtures as F
 from analysis import clustering, expressions
 from analysis.load import open_store
-
-pytest.importorskip("symreward.expr")
 
 
 def _store(tmp_path: Path):

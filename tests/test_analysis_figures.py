@@ -6,11 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from analysis import figures
 
-pytest.importorskip("symreward.expr")
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-store_mod = pytest.importorskip("symreward.store")
-pytest.importorskip("symreward.expr")
-
-from analysis.commands import analyze, inspect_cmd  # noqa: E402
+import symreward.store as store_mod
+from analysis.commands import analyze, inspect_cmd
 
 
 def _record(generation: int, idx: int, expr: str, fitness: float, **extra: object) -> object:

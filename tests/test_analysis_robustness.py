@@ -23,7 +23,6 @@ from click.testing import CliRunner
 import analysis_fixtures as F
 from analysis.commands import analyze, inspect_cmd
 
-pytest.importorskip("symreward.expr")
 
 FAST = ["--no-simplify", "--no-semantic", "--resamples", "100"]
 DEEP_LIST = "[" * 5000 + "]" * 5000

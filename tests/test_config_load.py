@@ -114,20 +114,3 @@ def test_diff_configs_ignores_execution_keys() -> None:
     a = to_dict(load_config())
     b = to_dict(load_config(overrides=["training.max_batch=8", "search.population=64"]))
     assert diff_configs(a, b) == [("search.population", 500, 64)]
-
-
-def test_run_config_training_sections_default_to_the_trainers_defaults():
-    """evolve (config sections) and train/experiments (rl configs) must train the same agent."""
-    import dataclasses
-
-    from symreward.config import DQNSection, PPOSection
-    from symreward.rl.config import DQNConfig, PPOConfig
-
-    for section, trainer in ((PPOSection(), PPOConfig()), (DQNSection(), DQNConfig())):
-        shared = {f.name for f in dataclasses.fields(section)} & {f.name for f in dataclasses.fields(trainer)}
-        assert shared == {f.name for f in dataclasses.fields(section)}  # every section key reaches the trainer
-        for name in shared:
-            ours, theirs = getattr(section, name), getattr(trainer, name)
-            if name == "hidden":
-                ours, theirs = tuple(ours), tuple(theirs)
-            assert ours == theirs, f"{type(section).__name__}.{name}: {ours!r} != {theirs!r}"

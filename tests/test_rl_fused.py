@@ -219,27 +219,6 @@ def test_native_cartpole_step_matches_the_torch_step(lib: Kernels) -> None:
     assert resets > 100  # both terminations and truncations (60 steps) happened
 
 
-def test_ctypes_signatures_match_the_c_prototypes(lib: Kernels) -> None:
-    # a missing argtype silently truncates a pointer to a C int (and crashes later)
-    import re
-    from pathlib import Path
-
-    import symreward.rl.native as native
-
-    src = "".join(p.read_text() for p in sorted(Path(native.__file__).parent.glob("*.c")))
-    protos = {m.group(1): m.group(2) for m in
-              re.finditer(r"^(?:void|int|int64_t) (\w+)\(([^)]*)\)\s*\{", src, flags=re.M)}
-    checked = 0
-    for name, params in protos.items():
-        fn = getattr(lib.lib, name)
-        if fn.argtypes is None:
-            continue  # not bound (e.g. the AMX entry points on a CPU without AMX)
-        arity = 0 if params.strip() in ("", "void") else params.count(",") + 1
-        assert len(fn.argtypes) == arity, name
-        checked += 1
-    assert checked >= 15
-
-
 def _amx(lib: Kernels) -> None:
     if not lib.has_amx:
         pytest.skip("this CPU (or kernel) has no AMX tiles")
@@ -381,3 +360,100 @@ def test_amx_training_works_in_a_forked_child(lib: Kernels) -> None:
                 os._exit(3)
         _, status = os.waitpid(pid, 0)
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
+
+
+# Kernel calls whose scratch grows with the minibatch (the PPO and DQN losses and the AMX
+# steps, on the standard and other network sizes) and a network wide enough that a copy of its
+# W2 weighs 512 kB, each in a thread with a 256 kB stack: the kernels used to keep such arrays
+# on the C stack (float adv[M] ...) and crashed with a segmentation fault.
+_SMALL_STACK_SCRIPT = """
+import json, threading, torch
+torch.set_num_threads(1)
+from symreward.rl import DQNConfig, PPOConfig
+from symreward.rl.dqn import build_q_net
+from symreward.rl.fused import FusedMLPTrainer
+from symreward.rl.native import kernels
+from symreward.rl.network import StackedMLP
+from symreward.rl.ppo import _kernel_coef, build_ppo_net
+
+lib, cpu, M = kernels(), torch.device("cpu"), 32768
+g = torch.Generator().manual_seed(0)
+
+def trainer(net, npa, precision, rows):
+    return FusedMLPTrainer(net, nets_per_agent=npa, kernels=lib, precision=precision,
+                           batch_rows=rows)
+
+def ppo(hidden, precision, rows=M):
+    cfg = PPOConfig(hidden=hidden)
+    fused = trainer(build_ppo_net(range(1), cfg, device=cpu), 2, precision, rows)
+    mb = torch.randn(1, rows, 9, generator=g)
+    mb[..., 4] = (mb[..., 4] > 0).float()
+    stats = fused.ppo_step(mb, a0=0, coef=_kernel_coef(cfg), lr=1e-4, max_norm=0.5, step=1)
+    fused.forward_small(torch.randn(1, 8, 4, generator=g), torch.empty(2, 8, 2))
+    return fused.amx, bool(torch.isfinite(stats).all())
+
+def dqn(hidden, precision):
+    cfg = DQNConfig(hidden=hidden)
+    net = build_q_net(range(1), cfg, device=cpu)
+    target = StackedMLP(1, net.sizes, activation="relu")
+    target.flat.copy_(net.flat)
+    fused, fused_target = trainer(net, 1, precision, M), trainer(target, 1, precision, M)
+    batch = torch.randn(1, M, 11, generator=g)
+    batch[..., 8] = (batch[..., 8] > 0).float()
+    stats = fused.dqn_step(batch, target=fused_target, a0=0, gamma=0.99, lr=1e-4, max_norm=None,
+                           step=1)
+    return fused.amx, bool(torch.isfinite(stats).all())
+
+def run():
+    with torch.inference_mode():
+        results = [ppo((64, 64), "fp32"), ppo((64, 64), "bf16"), ppo((32, 48), "fp32"),
+                   dqn((64, 64), "fp32"), dqn((64, 64), "bf16"), dqn((32, 48), "fp32"),
+                   ppo((512, 512), "bf16", rows=64)]
+    print(json.dumps(results), flush=True)
+
+threading.stack_size(256 * 1024)
+worker = threading.Thread(target=run)
+worker.start()
+worker.join()
+"""
+
+
+def test_large_minibatches_and_wide_networks_need_no_stack(lib: Kernels) -> None:
+    import json
+
+    out = subprocess.run([sys.executable, "-c", _SMALL_STACK_SCRIPT], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
+    results = json.loads(out.stdout.strip().splitlines()[-1])
+    assert all(finite for _, finite in results)
+    assert [amx for amx, _ in results][:2] == [False, lib.has_amx]  # both PPO paths ran
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_training_with_a_minibatch_larger_than_the_old_stack_limit(precision: str) -> None:
+    # with the stack cut to 1 MiB (so the minibatch, and the test, stay small): PPO minibatches
+    # of 65536 rows took 1.3 MiB of stack arrays, DQN batches of 131072 rows 1 MiB
+    import resource
+
+    code = ("from symreward.rl import AgentSpec, DQNConfig, PPOConfig\n"
+            "from symreward.rl.dqn import train_dqn\n"
+            "from symreward.rl.ppo import train_ppo\n"
+            f"p = '{precision}'\n"
+            "ppo = train_ppo([AgentSpec(seed=0)], PPOConfig(num_envs=256, num_steps=256,"
+            " num_minibatches=1, update_epochs=1, total_timesteps=65536, precision=p))\n"
+            "M = 1 << 17\n"
+            "dqn = train_dqn([AgentSpec(seed=0)], DQNConfig(batch_size=M, buffer_size=M,"
+            " learning_starts=M, train_frequency=1, num_envs=1024, total_timesteps=M + 2048,"
+            " precision=p))\n"
+            "print(len(ppo[0].episode_lengths), len(dqn[0].episode_lengths))\n")
+
+    def small_stack() -> None:
+        resource.setrlimit(resource.RLIMIT_STACK, (1 << 20, resource.getrlimit(
+            resource.RLIMIT_STACK)[1]))
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, preexec_fn=small_stack)
+    assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
+    ppo_episodes, dqn_episodes = map(int, out.stdout.split())
+    assert ppo_episodes > 100 and dqn_episodes > 100

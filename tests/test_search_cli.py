@@ -49,7 +49,7 @@ def test_text_output_and_random_search(tmp_path, synthetic) -> None:
     db = tmp_path / "s.db"
     res = invoke("random-search", "--db", str(db), *SMALL)
     assert res.exit_code == 0, res.output
-    assert "random: 1 run(s), 24 evaluations" in res.stdout
+    assert "random: 1 run, 24 evaluations" in res.stdout
     assert "  expr:       " in res.stdout and "  simplified: " in res.stdout
     kinds = sqlite3.connect(db).execute("SELECT DISTINCT kind FROM runs").fetchall()
     assert kinds == [("random",)]

@@ -3,12 +3,17 @@
 Every backend is an :class:`~symreward.search.evaluation.Evaluator`: the search hands it the
 generation's jobs (trees and seeds) and gets one result per job back, in order.
 
-* ``inprocess`` (default): :class:`~symreward.search.evaluation.TrainingEvaluator`, batches of
+* ``inprocess``: :class:`~symreward.backends.inprocess.TrainingEvaluator`, batches of
   ``training.max_batch`` agents in this process.
 * ``processes``: :class:`~symreward.backends.processes.ProcessEvaluator`, ``training.workers``
   local processes (0: one per usable CPU), one torch thread and one population batch each.
 * ``ray``: :class:`~symreward.backends.ray_cluster.RayEvaluator`, one Ray task per batch, on a
   local Ray or the cluster at ``training.ray_address``.
+
+When no layer of the config names a backend, ``evolve`` and ``random-search`` use the whole
+machine: :func:`auto_backend` picks ``processes`` with one worker per usable CPU where at least
+two usable CPUs are idle (:func:`idle_cpus`), else ``inprocess`` (worker processes on cores that
+other jobs hold ran slower than one process).
 
 An agent's result depends only on its own spec and seed, never on the batch it trains in, so
 the backend, the worker count and the batch size change speed only: the store gets the same
@@ -22,11 +27,15 @@ written or started: :mod:`symreward.backends.resources`.
 from __future__ import annotations
 
 import os
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from symreward.backends.errors import BackendError
 
-__all__ = ["BACKENDS", "BackendError", "usable_cpus", "make_evaluator"]
+__all__ = ["BACKENDS", "BackendError", "auto_backend", "idle_cpus", "load_run_config",
+           "make_evaluator", "usable_cpus"]
 
 BACKENDS: tuple[str, ...] = ("inprocess", "processes", "ray")
 
@@ -39,17 +48,73 @@ def usable_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def auto_backend(*, option: str | None, config_path: str | Path | None,
+                 overrides: Sequence[str]) -> str | None:
+    """The backend to use when the user named none, or None when they did (``option``: the
+    ``--backend`` value, ``config_path``: the ``--config`` TOML file, ``overrides``: ``--set``
+    items). At least two idle usable CPUs: ``processes`` (``training.workers`` = 0 then starts
+    one worker per usable CPU); otherwise ``inprocess``. Call it after the config loaded, so
+    the file is valid."""
+    if option is not None or _names_backend(config_path, overrides):
+        return None
+    return "processes" if idle_cpus() >= 2 else "inprocess"
+
+
+def idle_cpus() -> int:
+    """Usable CPUs that other jobs are not keeping busy: :func:`usable_cpus` minus the 1-minute
+    load average, rounded, at least 1 (the load average counts the whole system's runnable
+    jobs, so this errs towards fewer)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # not available on this system
+        load = 0.0
+    return max(1, usable_cpus() - round(load))
+
+
+def load_run_config(*, path: str | Path | None, overrides: Sequence[str],
+                    options: dict[str, Any], quick: bool) -> tuple[Any, bool]:
+    """:func:`symreward.config.load_config`, with ``training.backend`` from :func:`auto_backend`
+    where no layer names one (``options["training.backend"]`` is the ``--backend`` value).
+    Returns the config and whether its backend was chosen automatically.
+
+    Raises:
+        symreward.config.ConfigError: as ``load_config``.
+    """
+    from symreward.config import load_config
+
+    cfg = load_config(path=path, overrides=overrides, options=options, quick=quick)
+    auto = auto_backend(option=options.get("training.backend"), config_path=path,
+                        overrides=overrides)
+    if auto is None:
+        return cfg, False
+    if auto != cfg.training.backend:
+        cfg = load_config(path=path, overrides=overrides,
+                          options={**options, "training.backend": auto}, quick=quick)
+    return cfg, True
+
+
+def _names_backend(config_path: str | Path | None, overrides: Sequence[str]) -> bool:
+    """Whether ``--set`` items or the TOML file set ``training.backend``."""
+    if any(item.split("=", 1)[0].strip() == "training.backend" for item in overrides):
+        return True
+    if config_path is None:
+        return False
+    with open(config_path, "rb") as fh:
+        training = tomllib.load(fh).get("training", {})
+    return isinstance(training, dict) and "backend" in training
+
+
 def make_evaluator(cfg: Any, *, start: bool = True) -> Any:
     """The evaluator ``cfg.training.backend`` names, configured from ``cfg`` (a
     :class:`symreward.config.RunConfig`). With ``start``, worker processes are started or Ray is
     joined now, so a bad address fails before anything is stored. Call ``close()`` on the
-    result when done if it has one (inprocess has none).
+    result when done (every :class:`~symreward.search.evaluation.Evaluator` has one).
 
     Raises:
         BackendError: unknown backend, ray missing, or Ray unreachable.
         ValueError: the training hyperparameters are invalid.
     """
-    from symreward.search.evaluation import TrainingEvaluator
+    from symreward.backends.inprocess import TrainingEvaluator
 
     t = cfg.training
     base = TrainingEvaluator.from_config(cfg)

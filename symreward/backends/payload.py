@@ -12,13 +12,14 @@ in a worker is the tree the driver holds, and a decoded result equals the traine
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from symreward.hyperparams import config_to_dict
 
 __all__ = [
     "PAYLOAD_VERSION",
@@ -60,14 +61,11 @@ class EvalResult:
 
 def rl_spec(evaluator: Any) -> dict[str, Any]:
     """The spec of real training, taken from a configured
-    :class:`symreward.search.evaluation.TrainingEvaluator` (so every backend trains alike)."""
+    :class:`symreward.backends.inprocess.TrainingEvaluator` (so every backend trains alike)."""
     return {
         "trainer": "rl",
         "algo": evaluator.algo,
-        "rl_config": {
-            k: list(v) if isinstance(v, tuple) else v
-            for k, v in dataclasses.asdict(evaluator.rl_config).items()
-        },
+        "rl_config": config_to_dict(evaluator.rl_config),
         "env": evaluator.env_params.as_dict(),
         "clip": None if evaluator.clip is None else [float(c) for c in evaluator.clip],
         "mode": getattr(evaluator, "mode", "additive"),

@@ -97,17 +97,15 @@ def _train_rl(spec: dict[str, Any], jobs: list[Any]) -> list[Any]:
     import torch
 
     from symreward.envs.params import CartPoleParams
-    from symreward.rl import DQNConfig, PPOConfig
+    from symreward.hyperparams import config_from_dict
 
     torch.set_num_threads(1)
-    from symreward.search.evaluation import TrainingEvaluator
+    from symreward.backends.inprocess import TrainingEvaluator
 
     algo = spec["algo"]
     if algo not in ("ppo", "dqn"):
         raise ValueError(f"unknown algo {algo!r} in batch task")
-    rl_cls = PPOConfig if algo == "ppo" else DQNConfig
-    rl_config = rl_cls(**{k: tuple(v) if isinstance(v, list) else v
-                          for k, v in spec["rl_config"].items()})
+    rl_config = config_from_dict(algo, spec["rl_config"])
     clip = spec.get("clip")
     evaluator = TrainingEvaluator(
         algo=algo, rl_config=rl_config, env_params=CartPoleParams(**spec["env"]),

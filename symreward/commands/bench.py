@@ -7,6 +7,8 @@ import platform
 
 import click
 
+from symreward.hyperparams import PRECISIONS
+
 
 def _parse_agents(text: str) -> list[int]:
     try:
@@ -30,7 +32,7 @@ def _parse_agents(text: str) -> list[int]:
 @click.option("--algo", "algos", type=click.Choice(["ppo", "dqn"]), multiple=True,
               help="Algorithm(s) to measure (default: both).")
 @click.option("--device", default="cpu", show_default=True)
-@click.option("--precision", type=click.Choice(["auto", "bf16", "fp32"]), default="auto",
+@click.option("--precision", type=click.Choice(PRECISIONS), default="auto",
               show_default=True, help="Hidden-matmul precision of the fused kernels.")
 @click.option("--implementation", type=click.Choice(["auto", "torch"]), default="auto",
               show_default=True, help="auto: fused C kernels where they build; torch: the "

@@ -27,7 +27,9 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
                      help="SQLite store to write (created if missing)."),
         click.option("--resume", is_flag=True, help="Continue the runs of this group in --db."),
         click.option("--backend", type=click.Choice(["inprocess", "processes", "ray"]), default=None,
-                     help="Where candidates train (training.backend; results are the same)."),
+                     help="Where candidates train (training.backend; results are the same). "
+                          "Default: processes with one worker per usable CPU where 2 or more "
+                          "of them are idle, else inprocess."),
         click.option("--workers", type=click.IntRange(min=0), default=None,
                      help="Worker processes or Ray batches per generation; 0 = one per CPU "
                           "(training.workers). Local workers are at most the usable CPUs "
@@ -38,7 +40,8 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--ray-address", default=None, metavar="ADDR",
                      help="Ray cluster to join, e.g. auto or ray://host:10001 "
                           "(training.ray_address; default: $RAY_ADDRESS or a local Ray)."),
-        click.option("--quick", is_flag=True, help="Small preset that finishes in a few minutes."),
+        click.option("--quick", is_flag=True,
+                     help="Small preset (population 48 x 6 generations) that finishes in seconds."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end."),
     ]
     for opt in reversed(opts):
@@ -53,41 +56,87 @@ def _make_evaluator(cfg: Any) -> Any:
     return make_evaluator(cfg)
 
 
-def _resolve(params: dict[str, Any]) -> Any:
-    from symreward.config import ConfigError, load_config
+#: The config key each shortcut option sets, and the option's parameter and flag, so that an
+#: error about a value the user typed as an option names the option.
+_SHORTCUTS: dict[str, tuple[str, str]] = {
+    "training.algo": ("algo", "--algo"),
+    "env": ("env", "--env"),
+    "runs": ("runs", "--runs"),
+    "group": ("group", "--group"),
+    "search.seed_exprs": ("seed_exprs", "--seed-expr"),
+    "training.backend": ("backend", "--backend"),
+    "training.workers": ("workers", "--workers"),
+    "training.workers_force": ("force_workers", "--force-workers"),
+    "training.ray_address": ("ray_address", "--ray-address"),
+}
+
+
+def _resolve(params: dict[str, Any]) -> tuple[Any, bool]:
+    """The run's config, and whether its backend was chosen automatically (none was named)."""
+    from symreward.backends import load_run_config
+    from symreward.config import ConfigError
     from symreward.search.loop import validate_config
 
-    options = {
-        "training.algo": params["algo"],
-        "env": params["env"],
-        "runs": params["runs"],
-        "group": params["group"],
-        "search.seed_exprs": list(params["seed_exprs"]) or None,
-        "training.backend": params["backend"],
-        "training.workers": params["workers"],
-        "training.workers_force": params["force_workers"],
-        "training.ray_address": params["ray_address"],
-    }
+    options = {key: params[name] for key, (name, _) in _SHORTCUTS.items()}
+    options["search.seed_exprs"] = list(params["seed_exprs"]) or None
     try:
-        cfg = load_config(path=params["config_path"], overrides=params["overrides"],
-                          options=options, quick=params["quick"])
+        cfg, auto = load_run_config(path=params["config_path"], overrides=params["overrides"],
+                                    options=options, quick=params["quick"])
         validate_config(cfg)
     except ConfigError as exc:
-        raise click.UsageError(str(exc)) from None
-    return cfg
+        raise click.UsageError(_config_error_message(exc, options, params["overrides"])) from None
+    return cfg, auto
+
+
+def _echo_auto_backend(cfg: Any) -> None:
+    """Say which backend the run chose, and how to choose another."""
+    from symreward.backends import usable_cpus
+
+    if cfg.training.backend == "inprocess":
+        click.echo(f"backend: inprocess ({usable_cpus()} usable CPUs, fewer than 2 of them idle; "
+                   "--backend processes starts one worker per CPU anyway)", err=True)
+        return
+    workers = cfg.training.workers or usable_cpus()
+    click.echo(f"backend: {cfg.training.backend}, {_count(workers, 'worker')} (one per usable "
+               "CPU; --backend inprocess trains in this process)", err=True)
+
+
+def _config_error_message(exc: Any, options: dict[str, Any], overrides: tuple[str, ...]) -> str:
+    """``str(exc)``, with ``config key 'env'`` replaced by ``--env`` when the value at fault is
+    the one the user gave as that option (no ``--set`` of the same key after it)."""
+    text = str(exc)
+    prefix = f"config key {exc.key!r}: "
+    if exc.key not in _SHORTCUTS or options.get(exc.key) is None or not text.startswith(prefix):
+        return text
+    if any(item.split("=", 1)[0].strip() == exc.key for item in overrides):
+        return text
+    return f"{_SHORTCUTS[exc.key][1]}: {text[len(prefix):]}"
 
 
 class _Progress:
-    """One tqdm bar per run, advanced per generation; off when stdout is not a terminal."""
+    """Progress per generation: one tqdm bar per run on a terminal, otherwise (a log file, a
+    pipe, ``--json``) one line per generation on stderr, as ``experiment run`` prints."""
 
-    def __init__(self, runs: int, enabled: bool) -> None:
+    def __init__(self, runs: int, bar: bool) -> None:
         self.runs = runs
-        self.enabled = enabled
+        self.use_bar = bar
         self.bar: Any = None
 
     def __call__(self, rep: Any) -> None:
-        if not self.enabled:
-            return
+        if self.use_bar:
+            self._update_bar(rep)
+        elif rep.stats is not None:
+            click.echo(self._line(rep), err=True)
+
+    def _line(self, rep: Any) -> str:
+        s = rep.stats
+        n = s["trained"] + s["reused"]
+        return (f"run {rep.run_index + 1}/{self.runs} generation {rep.generation + 1}/"
+                f"{rep.generations}: best {s['best']:.1f}, median {s['median']:.1f}, "
+                f"{s['unique']} unique, {s['reused']} reused, "
+                f"{n / max(rep.wall_s, 1e-9):.1f} eval/s")
+
+    def _update_bar(self, rep: Any) -> None:
         from tqdm import tqdm
 
         if rep.stats is None:  # a run starts (or resumes) at rep.generation
@@ -98,7 +147,8 @@ class _Progress:
             return
         s = rep.stats
         n = s["trained"] + s["reused"]
-        self.bar.set_postfix(best=f"{s['best']:.1f}", mean=f"{s['mean']:.1f}", unique=s["unique"],
+        self.bar.set_postfix(best=f"{s['best']:.1f}", median=f"{s['median']:.1f}",
+                             unique=s["unique"],
                              reused=s["reused"], **{"eval/s": f"{n / max(rep.wall_s, 1e-9):.1f}"})
         self.bar.update(rep.generation + 1 - self.bar.n)
 
@@ -106,6 +156,11 @@ class _Progress:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+def _count(n: int, noun: str) -> str:
+    """``"1 run"``, ``"3 runs"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _simplified(expr: str) -> str:
@@ -121,7 +176,7 @@ def _run(kind: str, params: dict[str, Any]) -> None:
     from symreward.search.loop import check_study, run_study
     from symreward.store import StoreError
 
-    cfg = _resolve(params)
+    cfg, auto_backend = _resolve(params)
     db = params["db"]
     try:
         check_study(db, cfg, kind=kind, resume=params["resume"])
@@ -133,10 +188,12 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         raise click.UsageError(f"training config: {exc}") from None
     except BackendError as exc:
         raise click.UsageError(str(exc)) from None
+    if auto_backend:
+        _echo_auto_backend(cfg)
     import torch
 
     torch.set_num_threads(1)
-    progress = _Progress(cfg.runs, enabled=sys.stdout.isatty() and not params["as_json"])
+    progress = _Progress(cfg.runs, bar=sys.stdout.isatty() and not params["as_json"])
     try:
         result = run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
                            on_generation=progress)
@@ -176,7 +233,8 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         }))
         return
     share = 100.0 * result.reused / max(result.evaluations, 1)
-    click.echo(f"{kind}: {len(result.runs)} run(s), {result.evaluations} evaluations "
+    click.echo(f"{kind}: {_count(len(result.runs), 'run')}, "
+               f"{_count(result.evaluations, 'evaluation')} "
                f"({result.reused} reused, {share:.1f}%), store {db}")
     for r in result.runs:
         if r.best:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -56,6 +57,20 @@ def show_cmd(name: str, scale: float) -> None:
                    " steps")
     if run.final_steps:
         click.echo(f"#   final training: {run.final_seeds} seeds x {run.final_steps} steps")
+        _note_scaled_final(exp, run, scale)
+
+
+def _note_scaled_final(exp: Any, run: Any, scale: float) -> None:
+    """Say what --scale did to the final trainings: they are the experiment's measurement, and
+    a shrunken budget leaves most of them short of the threshold (censored)."""
+    if (run.final_steps, run.final_seeds) == (exp.final_steps, exp.final_seeds):
+        return
+    click.echo(f"#   note: --scale shrank the final trainings from {exp.final_seeds} seeds x "
+               f"{exp.final_steps} steps to {run.final_seeds} x {run.final_steps}: too short "
+               f"for most trainings to reach the threshold, so steps to threshold and speedups "
+               f"are mostly censored (n/a, '>'). To keep the definition's budget at this scale: "
+               f"experiment run ... --scale {scale:g} --final-steps "
+               f"{exp.final_steps} --final-seeds {exp.final_seeds}")
 
 
 @experiment.command("run")

@@ -31,7 +31,8 @@ def show(text: tuple[str, ...], as_json: bool, with_action: bool, timeout_s: flo
     try:
         tree = parse_expr(source, pset)
     except ExprError as exc:
-        raise click.BadParameter(str(exc), param_hint="EXPR") from None
+        raise click.BadParameter(str(exc) + _action_hint(source, with_action),
+                                 param_hint="EXPR") from None
     info = simplify_tree(tree, timeout_s=timeout_s)
     if as_json:
         click.echo(json.dumps({
@@ -55,3 +56,16 @@ def show(text: tuple[str, ...], as_json: bool, with_action: bool, timeout_s: flo
     click.echo(f"infix:      {info.infix}")
     click.echo(f"simplified: {simplified}")
     click.echo(f"latex:      {info.latex}")
+
+
+def _action_hint(source: str, with_action: bool) -> str:
+    """A pointer to ``--with-action`` when EXPR parses once the 'action' terminal is allowed."""
+    from symreward.expr import ExprError, make_pset, parse_expr
+
+    if with_action:
+        return ""
+    try:
+        parse_expr(source, make_pset(with_action=True))
+    except ExprError:
+        return ""
+    return " ('action' is allowed with --with-action)"

@@ -17,6 +17,8 @@ from typing import Any
 
 import click
 
+from symreward.hyperparams import FINAL_STEPS, EvalConfig
+
 __all__ = ["train", "parse_seeds", "resolve_shaping", "run_training", "TrainRun", "write_run_dir",
            "store_run"]
 
@@ -148,12 +150,12 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
     periodic greedy evaluation (:class:`symreward.rl.EvalConfig`; None: none)."""
     from symreward.envs import resolve_env
     from symreward.provenance import package_versions
-    from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping, config_to_dict, train_population
+    from symreward.hyperparams import build_rl_config
+    from symreward.rl import AgentSpec, Shaping, config_to_dict, train_population
     from symreward.rl.fused import describe_implementation
 
     canonical, params = resolve_env(env)
-    rl_cls = PPOConfig if algo == "ppo" else DQNConfig
-    config = rl_cls(total_timesteps=steps, eval=eval_config)
+    config = build_rl_config(algo, total_timesteps=steps, eval=eval_config)
     shaping = Shaping(tree=shaping_tree, clip=shaping_clip, mode=shaping_mode)
     agents = [AgentSpec(seed=s, shaping=shaping, env=params) for s in seeds]
     start = time.perf_counter()
@@ -262,7 +264,7 @@ def store_run(run: TrainRun, path: Path, group_label: str) -> int:
               "shaping": run.shaping,
               "shaping_clip": list(run.shaping_clip) if run.shaping_clip else None,
               "shaping_mode": run.shaping_mode,
-              "seeds": run.seeds, "device": run.device, "config": run.config}
+              "seeds": run.seeds, "device": run.device, "rl": run.config}
     with Store.open(path, create=True) as store:
         return store.record_trainings(group_label=group_label, algo=run.algo, env=run.env,
                                       config=config, shaping=run.shaping, results=run.results,
@@ -271,8 +273,6 @@ def store_run(run: TrainRun, path: Path, group_label: str) -> int:
 
 def _eval_config(every: int, episodes: int) -> Any:
     """``--eval-every`` / ``--eval-episodes`` as an EvalConfig (None: ``--eval-every 0``)."""
-    from symreward.rl.config import EvalConfig
-
     return EvalConfig(every=every, episodes=episodes) if every > 0 else None
 
 
@@ -301,6 +301,18 @@ def _echo_seed_table(summary: dict[str, Any], *, shaped: bool) -> None:
         click.echo(line)
 
 
+def _count(n: int, noun: str) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def _rounding_note(steps: int, rollout: int) -> str:
+    """The note printed when ``--steps`` is not a whole number of PPO rollouts."""
+    lower = steps // rollout * rollout
+    return (f"note: --steps {steps} is not a multiple of PPO's {rollout}-step rollout; training "
+            f"{lower} steps per seed (nearest valid values: {lower} and {lower + rollout})")
+
+
 def _parse_clip(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
@@ -325,17 +337,19 @@ def _parse_clip(text: str | None) -> tuple[float, float] | None:
               show_default=True,
               help="additive: reward + f(s'); potential: reward + gamma*f(s') - f(s), f(terminal) = 0 "
                    "(Ng et al. 1999). A constant --shaping (e.g. -0.8) is the reward-scale control.")
-@click.option("--steps", type=click.IntRange(min=1), default=500_000, show_default=True,
-              help="Env steps per seed.")
+@click.option("--steps", type=click.IntRange(min=1), default=FINAL_STEPS, show_default=True,
+              help="Env steps per seed. PPO trains whole rollouts of 512 env steps (4 envs x 128), "
+                   "so --steps is rounded down to a multiple of 512 (with a note).")
 @click.option("--seeds", "seeds_text", default="0-19", show_default=True,
               help="e.g. 0-19 or 0,3,7-9 (0 .. 2**63 - 1, at most 4096 seeds).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory for curves (npz, CSV), summary and resolved config (JSON).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
 @click.option("--device", default="cpu", show_default=True, help="torch device: cpu, cuda or cuda:N.")
-@click.option("--eval-every", type=click.IntRange(min=0), default=5120, show_default=True,
+@click.option("--eval-every", type=click.IntRange(min=0), default=EvalConfig.every, show_default=True,
               help="Greedy evaluation of every seed's policy every N env steps (0 = off).")
-@click.option("--eval-episodes", type=click.IntRange(min=1), default=5, show_default=True,
+@click.option("--eval-episodes", type=click.IntRange(min=1), default=EvalConfig.episodes,
+              show_default=True,
               help="Episodes per greedy evaluation (own seeded envs, unshaped).")
 @click.option("--db", "db_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="SQLite study store to add this run to (created if missing).")
@@ -375,6 +389,8 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
     min_steps = 512 if algo == "ppo" else 1
     if steps < min_steps:
         raise click.BadParameter(f"PPO needs at least {min_steps} steps (one rollout)", param_hint="--steps")
+    if algo == "ppo" and steps % min_steps:
+        click.echo(_rounding_note(steps, min_steps), err=True)
 
     from tqdm import tqdm
 
@@ -404,7 +420,7 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
         return
     mode = f" ({shaping_mode})" if tree is not None and shaping_mode != "additive" else ""
     click.echo(f"{algo} on {run.env}, shaping {label}{mode}, {summary['total_steps']} steps per seed, "
-               f"{len(seeds)} seeds in {run.wall_time_s:.1f} s")
+               f"{_count(len(seeds), 'seed')} in {run.wall_time_s:.1f} s")
     shaped = tree is not None
     _echo_seed_table(summary, shaped=shaped)
     click.echo(f"solved (100-episode mean >= 475): {summary['solved']}/{len(seeds)}")

@@ -7,6 +7,7 @@ length, as in gymnasium. Importing this module is cheap (no torch, no gymnasium)
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import re
@@ -113,9 +114,17 @@ def resolve_env(name: str) -> tuple[str, CartPoleParams]:
 
 
 def _unknown_message(name: str) -> str:
+    """One short line: the unknown name, the closest known names, and the known variants."""
     known = ", ".join(VARIANTS)
-    ids = ", ".join(variant_env_id(v) for v in VARIANTS)
     return (
-        f"unknown environment {name!r}; known variants: {known} "
-        f"(also accepted as gymnasium ids: {ids}, with or without 'symreward/' and '-v1')"
+        f"unknown environment {name!r}{_did_you_mean(name)}; known variants: {known} "
+        f"(or their gymnasium ids, e.g. {variant_env_id('HighGravity')})"
     )
+
+
+def _did_you_mean(name: str) -> str:
+    """``" (did you mean 'X'?)"`` for the variant closest to ``name``, or ``""``."""
+    bare = re.sub(r"^(?:symreward/)?(?:cartpole-)?|-v\d+$", "", name.strip().lower())
+    lowered = {key.lower(): key for key in VARIANTS}
+    matches = difflib.get_close_matches(bare, list(lowered), n=1, cutoff=0.6)
+    return f" (did you mean {lowered[matches[0]]!r}?)" if matches else ""

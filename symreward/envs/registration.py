@@ -4,6 +4,10 @@ Ids: ``symreward/CartPole-v1`` (base) and ``symreward/CartPole-<Variant>-v1`` fo
 variant in :data:`symreward.envs.params.VARIANTS`. Entry points are strings, so torch is imported
 only when an environment is made. Registering again (second import, ``importlib.reload``) is a
 no-op and emits no warning.
+
+gymnasium 1.x dropped the plugin entry points of 0.x (the ``gymnasium.envs`` group), so nothing
+registers these ids before ``symreward`` is imported; ``gymnasium.make`` imports it when the id
+names the module: ``gymnasium.make("symreward:symreward/CartPole-v1")``.
 """
 
 from __future__ import annotations

@@ -431,21 +431,18 @@ def _rl_config(algo: str, steps: int, cfg: Any | None = None) -> Any:
     """The final trainings' hyperparameters: the search's (``cfg``, a RunConfig) or the
     defaults, over ``steps`` env steps with their own schedule, and their periodic greedy
     evaluation (``training.eval_every`` / ``eval_episodes``; default every 5,120 steps)."""
-    from symreward.rl import DQNConfig, PPOConfig
+    from symreward.hyperparams import build_rl_config
 
-    if cfg is None or cfg.training.algo != algo:
-        rl = PPOConfig(total_timesteps=steps) if algo == "ppo" else DQNConfig(total_timesteps=steps)
-        return dataclasses.replace(rl, eval=_eval_config(cfg))
-    from symreward.search.evaluation import rl_config_of
-
-    return dataclasses.replace(rl_config_of(cfg, total_timesteps=steps), schedule_timesteps=None,
-                               eval=_eval_config(cfg))
+    hyper = None  # the defaults
+    if cfg is not None and cfg.training.algo == algo:
+        hyper = cfg.training.ppo if algo == "ppo" else cfg.training.dqn
+    return build_rl_config(algo, hyper, total_timesteps=steps, eval=_eval_config(cfg))
 
 
 def _eval_config(cfg: Any | None) -> Any:
     """The final trainings' :class:`symreward.rl.EvalConfig` from a RunConfig (None: defaults);
     None where ``training.eval_every`` is 0 (off)."""
-    from symreward.rl.config import EvalConfig
+    from symreward.hyperparams import EvalConfig
 
     if cfg is None:
         return EvalConfig()

@@ -141,7 +141,7 @@ class _Parser:
     def _expect(self, text: str, what: str) -> _Tok:
         tok = self.lex.next()
         if tok.kind != "op" or tok.text != text:
-            raise ExprError(f"expected {what} at position {tok.pos}, found {_describe(tok)}", position=tok.pos)
+            raise ExprError(f"at position {tok.pos}: expected {what}, found {_describe(tok)}", position=tok.pos)
         return tok
 
     def _number(self, tok: _Tok, negative: bool) -> _Node:
@@ -209,7 +209,8 @@ class _Parser:
             inner = self.expr()
             self._expect(")", f"')' to close '(' at position {tok.pos}")
             return inner
-        raise ExprError(f"unexpected {_describe(tok)} at position {tok.pos}; "
+        found = "end of input" if tok.kind == "end" else repr(tok.text)
+        raise ExprError(f"unexpected {found} at position {tok.pos}; "
                         "expected a number, a name or '('", position=tok.pos)
 
     def _name(self, tok: _Tok) -> _Node:

@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from symreward.hyperparams import build_rl_config
 from symreward.rl.config import AgentSpec, DQNConfig, EvalConfig, PPOConfig
 from symreward.rl.flops import dqn_flops_per_step, ppo_flops_per_step
 
@@ -46,10 +47,10 @@ def bench_config(algo: str, steps: int, precision: str = "auto",
                  eval_config: EvalConfig | None = None) -> PPOConfig | DQNConfig:
     """Default hyperparameters with ``steps`` per agent; DQN learns from the first chunk on, so
     the whole measurement is in its steady state (rollout + a train every 10 steps)."""
-    if algo == "ppo":
-        return PPOConfig(total_timesteps=steps, precision=precision, eval=eval_config)
-    return DQNConfig(total_timesteps=steps, learning_starts=0, precision=precision,
-                     eval=eval_config)
+    overrides: dict[str, Any] = {"precision": precision}
+    if algo == "dqn":
+        overrides["learning_starts"] = 0
+    return build_rl_config(algo, total_timesteps=steps, eval=eval_config, **overrides)
 
 
 def default_steps(algo: str, agents: int) -> int:

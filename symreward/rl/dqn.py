@@ -10,8 +10,9 @@ per-agent counter-based streams, so agent k's run does not depend on K.
 Bootstrapping uses ``terminated`` only (a truncated transition bootstraps from the final
 observation, as CleanRL does). Greedy ties pick action 0 (``argmax``).
 
-As in :mod:`symreward.rl.ppo`, the fused C kernels (:mod:`symreward.rl.fused`) run each chunk of
-env steps and each TD update on the CPU; the torch code here is the reference and fallback.
+This module is the algorithm; how the Q-networks run (the torch reference, the fused C kernels
+around torch's bmm, or on AMX tiles) is one :class:`symreward.rl.dqn_impl.DQNImpl`, chosen once
+by :func:`symreward.rl.dqn_impl.make_dqn_impl` (as in :mod:`symreward.rl.ppo`).
 """
 
 from __future__ import annotations
@@ -24,10 +25,12 @@ from torch import Tensor
 
 from symreward.envs.cartpole import BatchedCartPole
 from symreward.rl.config import AgentSpec, DQNConfig
-from symreward.rl.evaluation import PeriodicEvaluator, greedy_rollout_of
+from symreward.rl.dqn_impl import REPLAY_COLS as ROW
+from symreward.rl.dqn_impl import dqn_train_grads, make_dqn_impl
+from symreward.rl.evaluation import PeriodicEvaluator
 from symreward.rl.fused import check_implementation as _check_implementation
-from symreward.rl.fused import RolloutBuffers, make_fused_trainer
-from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
+from symreward.rl.fused import RolloutBuffers
+from symreward.rl.network import StackedMLP
 from symreward.rl.population import torch_threads
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
 from symreward.rl.rng import AgentStreams
@@ -36,7 +39,6 @@ from symreward.rl.shaping import PopulationShaping
 __all__ = ["train_dqn", "dqn_train_grads", "build_q_net"]
 
 OBS_DIM = 4
-ROW = 11  # obs(4), next_obs(4), action, reward, terminated
 RAND_BLOCK = 512  # iterations whose randomness is drawn in one call
 DEFAULT_AGENT_GROUP = 32
 
@@ -51,33 +53,6 @@ def build_q_net(seeds: Sequence[int], config: DQNConfig, *, device: torch.device
         for p_all, p_one in zip(net.params, one.params):
             p_all[k].copy_(p_one[0])
     return net
-
-
-def dqn_train_grads(qnet: StackedMLP, target: StackedMLP, batch: Tensor, gamma: float
-                    ) -> tuple[Tensor, Tensor]:
-    """TD loss and hand-written gradient for one minibatch per agent.
-
-    batch: (K, N, 11) replay rows. Writes d(sum_k loss_k)/d(params) into ``qnet.grad_flat``;
-    returns per-agent (td_loss, mean Q of the taken actions), each (K,).
-    """
-    n = batch.shape[1]
-    x = batch[..., 0:OBS_DIM]
-    nx = batch[..., OBS_DIM:2 * OBS_DIM]
-    a = batch[..., 8]
-    r = batch[..., 9]
-    term = batch[..., 10]
-    target_max = target.forward(nx).amax(-1)
-    td_target = r + gamma * target_max * (1.0 - term)
-    q, acts = qnet.forward_train(x)
-    take1 = a > 0.5
-    qa = torch.where(take1, q[..., 1], q[..., 0])
-    err = qa - td_target
-    loss = (err * err).mean(1)
-    g = err * (2.0 / n)
-    zero = torch.zeros_like(g)
-    dout = torch.stack((torch.where(take1, zero, g), torch.where(take1, g, zero)), -1)
-    qnet.backward(acts, dout)
-    return loss, qa.mean(1)
 
 
 def train_dqn(agents: Sequence[AgentSpec], config: DQNConfig, *, device: str | torch.device = "cpu",
@@ -111,7 +86,6 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
            shaping: PopulationShaping | None, keep_params: bool,
            agent_group: int | None, use_fused: bool) -> list[TrainingResult]:
     K, E, F = len(agents), cfg.num_envs, cfg.train_frequency
-    B = K * E
     seeds = [a.seed for a in agents]
     if shaping is None:
         shaping = PopulationShaping([a.shaping for a in agents], device=device)
@@ -120,152 +94,146 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     qnet = build_q_net(seeds, cfg, device=device)
     target = StackedMLP(K, qnet.sizes, activation="relu", device=device)
     target.flat.copy_(qnet.flat)
-    fused = (make_fused_trainer(qnet, nets_per_agent=1, precision=cfg.precision, eps=cfg.adam_eps,
-                                batch_rows=cfg.batch_size) if use_fused else None)
-    # the target network only runs forward passes: its trainer's Adam state stays unused
-    fused_target = (make_fused_trainer(target, nets_per_agent=1, precision=cfg.precision,
-                                       eps=cfg.adam_eps, batch_rows=cfg.batch_size)
-                    if fused is not None else None)
-    opt = StackedAdam(qnet, lr=cfg.learning_rate, eps=cfg.adam_eps) if fused is None else None
-    tracker = EpisodeTracker(K, E, device=device)
-    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval,
-                                   greedy_rollout_of(qnet, fused), device=device)
-                 if cfg.eval is not None else None)
-    cap = cfg.buffer_size
-    replay = torch.zeros(K, cap, ROW, device=device)
-    row_offset = (torch.arange(K, device=device) * cap).unsqueeze(1)
-    group = K if agent_group is None else max(1, int(agent_group))
-    if fused is not None and fused.amx:
-        group = K  # the AMX step runs agent by agent anyway: one gather, one call
-    filled, write_pos = 0, 0
-
+    impl = make_dqn_impl(qnet, target, cfg, use_fused=use_fused, agent_group=agent_group)
+    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval, impl.greedy_rollout,
+                                   device=device) if cfg.eval is not None else None)
+    episodes = _ChunkedTracker(EpisodeTracker(K, E, device=device))
+    replay = _Replay(K, cfg.buffer_size, device=device)
+    randomness = _RandomBlocks(streams, E)
+    buf = RolloutBuffers(F, K, E, logits=False, device=device)
     noise0 = streams.uniform("init_reset", 0, (E, OBS_DIM), dtype=torch.float64)
-    obs = env.reset_states(noise0.reshape(B, OBS_DIM))
+    obs = env.reset_states(noise0.reshape(K * E, OBS_DIM)).view(K, E, OBS_DIM)
     n_iter = cfg.num_iterations
-    total = n_iter * E
     # Preallocated: many small long-lived allocations between large temporaries fragment the
     # heap (glibc) and made RSS grow without bound.
-    max_trains = n_iter // F + 1
-    td_all = torch.zeros(K, max_trains, device=device)
-    q_all = torch.zeros(K, max_trains, device=device)
+    td_all = torch.zeros(K, n_iter // F + 1, device=device)
+    q_all = torch.zeros(K, n_iter // F + 1, device=device)
     train_steps: list[int] = []
-    trains = 0
-    track: dict[str, list[Tensor]] = {"rew": [], "done": [], "len": []}
-    track_rows = 0
-    track_start = 0
-    block = -1
-    u_eps = rand_a = noise = None
     report_every = max(F, 500 // E)
 
-    buf = RolloutBuffers(F, K, E, logits=False, device=device)
-    i = 0
-    while i < n_iter:
-        chunk_end = min(i + F, n_iter)
-        n = chunk_end - i
+    for i in range(0, n_iter, F):
+        n = min(F, n_iter - i)
         t = 0
         while t < n:  # pieces that stay inside one block of random numbers
-            it = i + t
-            if it // RAND_BLOCK != block:
-                block = it // RAND_BLOCK
-                bits = streams.bits("rollout", block, (RAND_BLOCK, E, 6)).permute(1, 0, 2, 3)
-                u_eps = ((bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)).contiguous()
-                rand_a = (bits[..., 1] & 1).to(torch.bool).contiguous()
-                noise = (bits[..., 2:].to(torch.float64) * (1.0 / 4294967296.0)).reshape(
-                    RAND_BLOCK, B, OBS_DIM)
-            j = it % RAND_BLOCK
-            piece = min(n - t, RAND_BLOCK - j)
-            eps = torch.tensor([_epsilon(cfg, (it + s) * E) for s in range(piece)],
+            u, rand_a, noise = randomness.piece(i + t, n - t)
+            eps = torch.tensor([_epsilon(cfg, (i + t + s) * E) for s in range(u.shape[0])],
                                dtype=torch.float32, device=device)
-            if fused is not None:  # `piece` env steps of every agent in one C call
-                obs = fused.rollout(env, obs.view(K, E, OBS_DIM), steps=piece,
-                                    u=u_eps[j:j + piece], noise=noise[j:j + piece], out=buf,
-                                    start=t, rand_a=rand_a[j:j + piece], eps=eps)
-            else:
-                for s in range(piece):
-                    x = obs.view(K, E, OBS_DIM)
-                    buf.xs[t + s] = x
-                    q = qnet.forward(x)
-                    greedy = q[..., 1] > q[..., 0]
-                    act = torch.where(u_eps[j + s] < eps[s], rand_a[j + s], greedy)
-                    buf.actions[t + s] = act
-                    res = env.step(act.view(B), reset_noise=noise[j + s])
-                    obs = res.obs
-                    buf.final_obs[t + s] = res.final_obs
-                    buf.terminated[t + s] = res.terminated
-                    buf.truncated[t + s] = res.truncated
-                    buf.lengths[t + s] = res.episode_length
-            t += piece
-        # rows (K, n*E, 11) in (iteration, env) order; CartPole's reward is 1 per step
-        rows = torch.cat((
-            buf.xs[:n].transpose(0, 1),
-            buf.final_obs[:n].view(n, K, E, OBS_DIM).transpose(0, 1),
-            buf.actions[:n].transpose(0, 1).unsqueeze(-1).to(torch.float32),
-            torch.ones(K, n, E, 1, device=device),
-            buf.terminated[:n].view(n, K, E, 1).transpose(0, 1).to(torch.float32),
-        ), -1).reshape(K, n * E, ROW)
-        track["rew"].append(torch.ones(n, B, device=device))
-        track["done"].append(buf.terminated[:n] | buf.truncated[:n])
-        track["len"].append(buf.lengths[:n].clone())
-        track_rows += n
+            obs = impl.rollout(env, obs, u=u, rand_a=rand_a, eps=eps, noise=noise, out=buf,
+                               start=t)
+            t += u.shape[0]
+        rows = _transitions(buf, n)
+        episodes.add(buf, n, flush=i + n == n_iter)
         if shaping.active:
             rows[..., 9] += shaping.term(rows[..., 0:OBS_DIM] if shaping.has_potential else None,
                                          rows[..., OBS_DIM:2 * OBS_DIM], rows[..., 10] > 0.5,
                                          agent_dim=0, gamma=cfg.gamma)
-        pos = (write_pos + torch.arange(n * E, device=device)) % cap
-        if n * E >= cap:  # chunk bigger than the buffer: keep its newest transitions
-            rows, pos = rows[:, -cap:], pos[-cap:]
-        replay.index_copy_(1, pos, rows)
-        write_pos = (write_pos + n * E) % cap
-        filled = min(filled + n * E, cap)
-        i = chunk_end
+        replay.add(rows)
 
-        if track_rows >= 512 or i == n_iter:
-            T = track_rows
-            tracker.add(track_start * E, torch.cat(track["rew"]).view(T, K, E),
-                        torch.cat(track["done"]).view(T, K, E), torch.cat(track["len"]).view(T, K, E))
-            track_start += T
-            track = {"rew": [], "done": [], "len": []}
-            track_rows = 0
-
-        if n == F and i * E > cfg.learning_starts:
-            idx = streams.bits("replay", trains, (cfg.batch_size,)) % filled
-            rows_idx = idx + row_offset
-            trains += 1
-            # per agent group, so each group's activations stay in cache (same results)
-            for g0 in range(0, K, group):
-                g1 = min(g0 + group, K)
-                sub = qnet if (g0 == 0 and g1 == K) else qnet.subset(g0, g1)
-                sub_t = target if sub is qnet else target.subset(g0, g1)
-                # row gather via index_select on the flattened buffer (~5x faster than gather)
-                batch = replay.view(K * cap, ROW).index_select(0, rows_idx[g0:g1].reshape(-1)).view(
-                    g1 - g0, cfg.batch_size, ROW)
-                if fused is not None:
-                    stats = fused.dqn_step(batch, target=fused_target, a0=g0, gamma=cfg.gamma,
-                                           lr=cfg.learning_rate, max_norm=cfg.max_grad_norm,
-                                           step=trains)
-                    td, qm = stats[:, 0], stats[:, 1]
-                else:
-                    td, qm = dqn_train_grads(sub, sub_t, batch, cfg.gamma)
-                    if cfg.max_grad_norm is not None:
-                        per_agent_clip_(sub, g1 - g0, cfg.max_grad_norm)
-                    opt.step(sub, step=trains)
-                td_all[g0:g1, trains - 1] = td
-                q_all[g0:g1, trains - 1] = qm
-            train_steps.append(i * E)
-            if trains % cfg.target_network_frequency == 0:
-                target.flat.copy_(qnet.flat)
-                if fused_target is not None:
-                    fused_target.refresh_shadows()
+        if n == F and (i + n) * E > cfg.learning_starts:
+            k = len(train_steps)
+            idx = replay.sample(streams.bits("replay", k, (cfg.batch_size,)))
+            impl.update(replay.rows, idx, step=k + 1, td=td_all[:, k], q=q_all[:, k])
+            train_steps.append((i + n) * E)
+            if (k + 1) % cfg.target_network_frequency == 0:
+                impl.sync_target()
         if evaluator is not None:
-            evaluator.after_update(i * E)
-        if progress is not None and (i % report_every < F or i == n_iter):
-            progress(i * E, total)
+            evaluator.after_update((i + n) * E)
+        if progress is not None and ((i + n) % report_every < F or i + n == n_iter):
+            progress((i + n) * E, n_iter * E)
 
-    td_a = td_all[:, :trains].cpu().numpy().astype(np.float64)
-    q_a = q_all[:, :trains].cpu().numpy().astype(np.float64)
-    return collect_results([a.seed for a in agents], tracker, total_steps=total,
+    trains = len(train_steps)
+    return collect_results(seeds, episodes.tracker, total_steps=n_iter * E,
                            steps=np.asarray(train_steps, dtype=np.int64),
-                           metrics={"td_loss": td_a, "q_mean": q_a},
+                           metrics={"td_loss": td_all[:, :trains].cpu().numpy().astype(np.float64),
+                                    "q_mean": q_all[:, :trains].cpu().numpy().astype(np.float64)},
                            params_of=(lambda k: qnet.net_arrays(k, "q")) if keep_params else None,
                            shaping_stats=shaping.stats(),
                            eval_curves=None if evaluator is None else evaluator.curves())
+
+
+def _transitions(buf: RolloutBuffers, n: int) -> Tensor:
+    """Replay rows (K, n*E, 11) of the first n steps in ``buf``, in (iteration, env) order;
+    CartPole's reward is 1 per step."""
+    _, K, E, _ = buf.xs.shape
+    return torch.cat((
+        buf.xs[:n].transpose(0, 1),
+        buf.final_obs[:n].view(n, K, E, OBS_DIM).transpose(0, 1),
+        buf.actions[:n].transpose(0, 1).unsqueeze(-1).to(torch.float32),
+        torch.ones(K, n, E, 1, device=buf.xs.device),
+        buf.terminated[:n].view(n, K, E, 1).transpose(0, 1).to(torch.float32),
+    ), -1).reshape(K, n * E, ROW)
+
+
+class _RandomBlocks:
+    """The exploration and autoreset randomness, drawn RAND_BLOCK iterations at a time (one
+    stream call per block, so the numbers do not depend on the train frequency)."""
+
+    def __init__(self, streams: AgentStreams, envs: int) -> None:
+        self.streams, self.E = streams, envs
+        self.block = -1
+
+    def piece(self, it: int, n: int) -> tuple[Tensor, Tensor, Tensor]:
+        """Iterations it .. it + T - 1 (T <= n, the rest of the block): epsilon uniforms
+        (T, K, E) float32, random actions (T, K, E) bool and reset noise (T, K*E, 4) float64."""
+        if it // RAND_BLOCK != self.block:
+            self.block = it // RAND_BLOCK
+            bits = self.streams.bits("rollout", self.block, (RAND_BLOCK, self.E, 6))
+            bits = bits.permute(1, 0, 2, 3)
+            self.u = ((bits[..., 0] >> 8).to(torch.float32) * (1.0 / 16777216.0)).contiguous()
+            self.rand_a = (bits[..., 1] & 1).to(torch.bool).contiguous()
+            self.noise = (bits[..., 2:].to(torch.float64) * (1.0 / 4294967296.0)).reshape(
+                RAND_BLOCK, -1, OBS_DIM)
+        j = it % RAND_BLOCK
+        sl = slice(j, j + min(n, RAND_BLOCK - j))
+        return self.u[sl], self.rand_a[sl], self.noise[sl]
+
+
+class _Replay:
+    """K ring buffers of ``capacity`` replay rows each, (K, capacity, 11), written in lockstep."""
+
+    def __init__(self, agents: int, capacity: int, *, device: torch.device) -> None:
+        self.rows = torch.zeros(agents, capacity, ROW, device=device)
+        self.capacity = capacity
+        self.filled, self.write_pos = 0, 0
+        self._offset = (torch.arange(agents, device=device) * capacity).unsqueeze(1)
+
+    def add(self, rows: Tensor) -> None:
+        """Append rows (K, n, 11) to every agent's buffer, overwriting the oldest."""
+        n, cap = rows.shape[1], self.capacity
+        pos = (self.write_pos + torch.arange(n, device=rows.device)) % cap
+        if n >= cap:  # chunk bigger than the buffer: keep its newest transitions
+            rows, pos = rows[:, -cap:], pos[-cap:]
+        self.rows.index_copy_(1, pos, rows)
+        self.write_pos = (self.write_pos + n) % cap
+        self.filled = min(self.filled + n, cap)
+
+    def sample(self, bits: Tensor) -> Tensor:
+        """Flat row indices (K, M) into ``rows.view(K * capacity, 11)`` of uniform draws of the
+        filled rows, from random bits (K, M) int64."""
+        return bits % self.filled + self._offset
+
+
+class _ChunkedTracker:
+    """Feeds an :class:`EpisodeTracker` chunk by chunk, in batches of at least 512 iterations
+    (fewer, larger calls)."""
+
+    def __init__(self, tracker: EpisodeTracker) -> None:
+        self.tracker = tracker
+        self._done: list[Tensor] = []
+        self._len: list[Tensor] = []
+        self._start, self._rows = 0, 0
+
+    def add(self, buf: RolloutBuffers, n: int, *, flush: bool) -> None:
+        """Record the first n steps of ``buf``; pass them on once 512 have gathered or ``flush``."""
+        self._done.append(buf.terminated[:n] | buf.truncated[:n])
+        self._len.append(buf.lengths[:n].clone())
+        self._rows += n
+        if self._rows < 512 and not flush:
+            return
+        rows = self._rows
+        _, K, E, _ = buf.xs.shape
+        shape = (rows, K, E)
+        self.tracker.add(self._start * E, torch.ones(shape, device=buf.xs.device),
+                         torch.cat(self._done).view(shape), torch.cat(self._len).view(shape))
+        self._start += rows
+        self._done, self._len, self._rows = [], [], 0

@@ -234,7 +234,7 @@ class FusedMLPTrainer:
     def ppo_step(self, mb: Tensor, *, a0: int, coef: object, lr: float, max_norm: float,
                  step: int) -> Tensor:
         """One PPO minibatch step of agents ``a0..a0+G-1``; mb (G, M, 9) view (see
-        :func:`symreward.rl.ppo.ppo_minibatch_grads`). Returns stats (G, 3): loss, value loss,
+        :func:`symreward.rl.ppo_impl.ppo_minibatch_grads`). Returns stats (G, 3): loss, value loss,
         entropy (a workspace view: copy before the next call)."""
         agents = mb.shape[0]
         if self.amx:

@@ -5,11 +5,10 @@ deduplication), and gets one learning-curve source per candidate back. An evalua
 for job ``k`` a result that depends only on ``jobs[k]`` and the evaluator's own settings, never
 on the batch's size or the other jobs; that makes a resumed run equal an uninterrupted one.
 
-* :class:`TrainingEvaluator`: in-process, population-batched PPO/DQN through
-  :func:`symreward.rl.train_population` (one AgentSpec per candidate). Built from a run config
-  (:meth:`TrainingEvaluator.from_config`), it trains each candidate as the first ``phases``
-  phases of the final training (``fitness.schedule = "final"``) or on a schedule compressed
-  into the fitness run (``"compressed"``), with the configured shaping mode and range clip.
+* :class:`~symreward.backends.inprocess.TrainingEvaluator` (re-exported here): in-process,
+  population-batched PPO/DQN, beside the other backends in :mod:`symreward.backends`. Its
+  training config comes from :func:`rl_config_of` and :func:`shaping_clip_of` below, which every
+  backend shares.
 * :class:`SyntheticEvaluator`: no training; a cheap deterministic stand-in for tests and for
   timing the search machinery itself. Its "curves" mean nothing.
 """
@@ -22,6 +21,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+
+from symreward.backends.inprocess import TrainingEvaluator
 
 __all__ = [
     "shaping_clip_of",
@@ -53,9 +54,13 @@ class CurveSource(Protocol):
 
 
 class Evaluator(Protocol):
-    """Trains a batch of candidates; ``train(jobs)[k]`` belongs to ``jobs[k]``."""
+    """Trains a batch of candidates; ``train(jobs)[k]`` belongs to ``jobs[k]``. ``close()``
+    releases what it holds (worker processes, a Ray connection); the search's callers call it
+    once when the study ends, also on errors."""
 
     def train(self, jobs: Sequence[TrainJob]) -> Sequence[CurveSource]: ...
+
+    def close(self) -> None: ...
 
 
 def shaping_clip_of(cfg: Any) -> tuple[float, float] | None:
@@ -77,20 +82,15 @@ def rl_config_of(cfg: Any, *, total_timesteps: int | None = None) -> Any:
     ``fitness.schedule = "final"`` the schedules run over ``training.final_steps``, so the run
     is the beginning of the final training; with ``"compressed"`` over the run itself.
     """
-    import dataclasses
-
-    from symreward.rl import DQNConfig, PPOConfig
+    from symreward.hyperparams import build_rl_config
 
     t = cfg.training
-    if t.algo == "ppo":
-        section, rl_cls = dataclasses.asdict(t.ppo), PPOConfig
-    else:
-        section, rl_cls = dataclasses.asdict(t.dqn), DQNConfig
     steps = t.total_timesteps if total_timesteps is None else int(total_timesteps)
     horizon = t.final_steps if cfg.fitness.schedule == "final" else None
     if horizon is not None and horizon <= steps:
         horizon = None  # the run is the whole final training (or longer): its own schedule
-    return rl_cls(total_timesteps=steps, schedule_timesteps=horizon, **section)
+    hyper = t.ppo if t.algo == "ppo" else t.dqn
+    return build_rl_config(t.algo, hyper, total_timesteps=steps, schedule_timesteps=horizon)
 
 
 @dataclass
@@ -144,62 +144,5 @@ class SyntheticEvaluator:
                                        float(np.mean(f)), float(np.std(f))))
         return out
 
-
-class TrainingEvaluator:
-    """Population-batched training in this process (:func:`symreward.rl.train_population`).
-
-    Jobs are trained ``max_batch`` at a time, each as one agent
-    ``AgentSpec(seed, Shaping(tree, clip, mode), env_params)``.
-    """
-
-    def __init__(
-        self,
-        *,
-        algo: str,
-        rl_config: Any,
-        env_params: Any,
-        clip: tuple[float, float] | None = None,
-        device: str = "cpu",
-        max_batch: int = 64,
-        mode: str = "additive",
-    ) -> None:
-        self.algo = algo
-        self.rl_config = rl_config
-        self.env_params = env_params
-        self.clip = clip
-        self.device = device
-        self.max_batch = max_batch
-        self.mode = mode
-
-    def train(self, jobs: Sequence[TrainJob]) -> list[Any]:
-        from symreward.rl import AgentSpec, Shaping, train_population
-
-        results: list[Any] = []
-        for start in range(0, len(jobs), self.max_batch):
-            chunk = jobs[start : start + self.max_batch]
-            agents = [
-                AgentSpec(
-                    seed=job.seed, shaping=Shaping(tree=job.tree, clip=self.clip, mode=self.mode),
-                    env=self.env_params,
-                )
-                for job in chunk
-            ]
-            results.extend(
-                train_population(self.algo, agents, config=self.rl_config, device=self.device)
-            )
-        return results
-
-    @classmethod
-    def from_config(cls, cfg: Any) -> TrainingEvaluator:
-        """Build from a :class:`symreward.config.RunConfig` (imports torch via symreward.rl):
-        :func:`rl_config_of` (schedule), :func:`shaping_clip_of` (range) and
-        ``training.shaping_mode``."""
-        from symreward.envs import resolve_env
-
-        t = cfg.training
-        _, params = resolve_env(cfg.env)
-        return cls(
-            algo=t.algo, rl_config=rl_config_of(cfg), env_params=params,
-            clip=shaping_clip_of(cfg), device=t.device, max_batch=t.max_batch,
-            mode=t.shaping_mode,
-        )
+    def close(self) -> None:
+        """Nothing to release."""

@@ -4,44 +4,26 @@ CartPole; ``rollout.c``: whole rollouts; ``rng.c``: random numbers; see each for
 :func:`kernels` returns a :class:`Kernels` object whose methods take torch tensors and call the
 compiled C functions on their memory (no copies), or None where the library cannot be built.
 The methods check the dtype, device and contiguity of what they are given; shapes follow the
-docstrings in ``kernels.c``.
+docstrings in ``kernels.c``. The C interface (``common.h``: structs, sizes, row layouts,
+prototypes) is mirrored once, in :mod:`symreward.rl.native.abi`.
 """
 
 from __future__ import annotations
 
 import ctypes
+import threading
 from collections.abc import Sequence
 
 import torch
 from torch import Tensor
 
+from symreward.rl.native import abi
+from symreward.rl.native.abi import AMX_ROWS, CP_PARAMS, DQN_ROW, OBS_DIM, PPO_ROW
 from symreward.rl.native.build import build_error, load
 
 __all__ = ["kernels", "Kernels", "MLPBuffers", "build_error", "ACT"]
 
-ACT = {"tanh": 0, "relu": 1}
-_i64, _f32, _int, _ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_int, ctypes.c_void_p
-
-
-class _MLP(ctypes.Structure):
-    _fields_ = [("I", _i64), ("H1", _i64), ("H2", _i64), ("O", _i64),
-                ("W1", _ptr), ("b1", _ptr), ("W2", _ptr), ("b2", _ptr), ("W3", _ptr), ("b3", _ptr)]
-
-
-class _PPOCoef(ctypes.Structure):
-    _fields_ = [("clip_coef", _f32), ("ent_coef", _f32), ("vf_coef", _f32),
-                ("norm_adv", ctypes.c_int32), ("clip_vloss", ctypes.c_int32)]
-
-
-class _Adam(ctypes.Structure):
-    _fields_ = [("max_norm", _f32), ("lr", _f32), ("beta1", _f32), ("beta2", _f32), ("eps", _f32),
-                ("step", _i64)]
-
-
-class _EnvConsts(ctypes.Structure):
-    _fields_ = [("reset_low", ctypes.c_double), ("reset_high", ctypes.c_double),
-                ("x_threshold", ctypes.c_double), ("theta_threshold", ctypes.c_double),
-                ("max_steps", _i64)]
+ACT = {"tanh": abi.ACT_TANH, "relu": abi.ACT_RELU}
 
 
 class MLPBuffers:
@@ -53,14 +35,24 @@ class MLPBuffers:
             raise ValueError("the fused kernels need exactly two hidden layers")
         for s in segments:
             _check(s, torch.float32)
-        self.struct = _MLP(*[int(v) for v in sizes], *[s.data_ptr() for s in segments])
+        self.sizes = tuple(int(v) for v in sizes)
+        self.struct = abi.MLP(*self.sizes, *[s.data_ptr() for s in segments])
         self.ref = ctypes.byref(self.struct)
+        self.address = ctypes.addressof(self.struct)
 
 
 def _check(t: Tensor, dtype: torch.dtype) -> None:
     if t.device.type != "cpu" or t.dtype != dtype or not t.is_contiguous():
         raise ValueError(f"kernel argument must be a contiguous CPU {dtype} tensor, got "
                          f"{t.dtype} on {t.device} (contiguous={t.is_contiguous()})")
+
+
+def _check_rows(t: Tensor, width: int, name: str) -> None:
+    """``t`` must be a (K, M, width) float32 view whose rows are contiguous."""
+    if (t.device.type != "cpu" or t.dtype != torch.float32 or t.dim() != 3
+            or t.shape[2] != width or t.stride(2) != 1 or t.stride(1) != width):
+        raise ValueError(f"{name} must be a (K, M, {width}) CPU float32 view with contiguous "
+                         f"rows, got shape {tuple(t.shape)} and strides {t.stride()}")
 
 
 def _p(t: Tensor | None) -> int | None:
@@ -80,53 +72,45 @@ def _bf(t: Tensor) -> int:
     raise ValueError(f"expected float32 or bfloat16, got {t.dtype}")
 
 
+def _check_shadows(W2b: Tensor | None, **built_from_it: Tensor | None) -> None:
+    """The bf16 copies of W2 other than W2b are built from W2b (see write_shadows in kernels.c)."""
+    if W2b is None and any(t is not None for t in built_from_it.values()):
+        raise ValueError(f"{', '.join(k for k, t in built_from_it.items() if t is not None)} "
+                         "are built from W2b: pass W2b too")
+
+
 class Kernels:
     """Typed wrappers around the C functions. Row-strided inputs (``x``, minibatches) are given
-    as a tensor plus its block and row strides in elements, so views into a larger buffer work."""
+    as a tensor plus its block and row strides in elements, so views into a larger buffer work.
+
+    The kernels' scratch memory (sized by the minibatch, so never on the C stack) is one buffer
+    per thread, allocated here and grown to the largest call seen."""
+
+    EnvConsts = abi.EnvConsts
+    PPOCoef = abi.PPOCoef
+    Adam = abi.Adam
 
     def __init__(self, lib: ctypes.CDLL) -> None:
         self.lib = lib
-        sigs = {
-            "hidden1_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _ptr],
-            "head_fwd": [_ptr, _i64, _i64, _i64, _i64, _ptr, _int, _int, _ptr, _ptr],
-            "mlp_fwd": [_ptr, _i64, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _int, _ptr, _int,
-                        _ptr],
-            "ppo_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _ptr, _ptr, _ptr, _int,
-                             _ptr, _int, _ptr],
-            "dqn_loss_bwd": [_ptr, _ptr, _i64, _i64, _i64, _ptr, _i64, _f32, _ptr, _ptr, _ptr,
-                             _int, _ptr, _int, _ptr],
-            "hidden1_bwd": [_ptr, _ptr, _i64, _i64, _i64, _i64, _ptr, _i64, _i64, _ptr, _ptr,
-                            _int, _int],
-            "clip_adam": [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _ptr, _int, _ptr, _ptr, _ptr,
-                          _ptr, _ptr, _ptr, _ptr],
-            "refresh_shadows": [_ptr, _i64, _i64, _ptr, _ptr, _ptr, _ptr, _ptr],
-            "hash32_fill": [_ptr, _i64, _i64, _i64, _ptr],
-            "amx_workspace_floats": [_i64],
-            "rollout": [_ptr, _int, _i64, _i64, _i64, _int, _ptr, _int, _ptr, _ptr, _ptr, _ptr,
-                        _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr,
-                        _ptr],
-            "permutations": [_ptr, _i64, _i64, _ptr],
-            "cartpole_step": [_i64, _ptr, _ptr, _ptr, _ptr, _ptr, ctypes.c_double, ctypes.c_double,
-                              _i64, ctypes.c_double, ctypes.c_double, _ptr, _ptr, _ptr, _ptr, _ptr,
-                              _ptr, _ptr],
-        }
-        for name, args in sigs.items():
-            fn = getattr(lib, name)
-            fn.argtypes = args
-            fn.restype = None
-        lib.amx_enable.argtypes, lib.amx_enable.restype = [], _int
-        lib.amx_workspace_floats.restype = _i64
+        abi.bind(lib)
         self.has_amx = bool(lib.amx_enable())
-        if self.has_amx:
-            lib.ppo_agents_step_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _ptr, _i64,
-                                                _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
-            lib.dqn_agents_step_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _i64, _i64,
-                                                _i64, _ptr, _i64, _f32, _ptr, _ptr, _ptr, _ptr,
-                                                _ptr, _ptr, _ptr]
-            lib.ppo_update_amx.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _i64, _i64, _ptr,
-                                           _i64, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
-            lib.ppo_agents_step_amx.restype = lib.dqn_agents_step_amx.restype = _int
-            lib.ppo_update_amx.restype = _int
+        self._local = threading.local()
+
+    def _scratch(self, net: MLPBuffers, rows: int) -> int:
+        """Address of this thread's scratch buffer, at least as large as a kernel call on nets of
+        ``net``'s sizes with ``rows`` rows per net needs (``kernel_scratch_floats``)."""
+        local = self._local
+        try:  # the common case, on every call: a size seen before with the buffer as it is
+            return local.address[net.sizes, rows]
+        except (AttributeError, KeyError):
+            pass
+        need = int(self.lib.kernel_scratch_floats(net.ref, rows))
+        buf = getattr(local, "scratch", None)
+        if buf is None or buf.numel() < need:
+            local.scratch = buf = torch.empty(need)
+            local.address = {}  # the old buffer is gone
+        local.address[net.sizes, rows] = buf.data_ptr()
+        return buf.data_ptr()
 
     @staticmethod
     def _strided(x: Tensor) -> tuple[int, int, int]:
@@ -137,15 +121,22 @@ class Kernels:
                              "contiguous features")
         return x.data_ptr(), x.stride(0), x.stride(1)
 
+    def _nets(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, nets_per_in: int,
+              M: int, x: Tensor | None, act: int) -> abi.Nets:
+        """The nets_t of a call on nets ``net0 + j * net_step`` (j < nets) reading ``x``."""
+        ptr, bs, rs = (None, 0, 0) if x is None else self._strided(x)
+        return abi.Nets(net.address, nets, net0, net_step, nets_per_in, M, ptr, bs, rs, act,
+                        self._scratch(net, M))
+
     def hidden1_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int,
                     nets_per_in: int, x: Tensor, act: int, h1: Tensor, h1b: Tensor | None) -> None:
         """h1 (nets, M, H1) = act(x @ W1 + b1); x (nets / nets_per_in, M, I) view."""
-        ptr, bs, rs = self._strided(x)
+        g = self._nets(net, nets=nets, net0=net0, net_step=net_step, nets_per_in=nets_per_in,
+                       M=x.shape[1], x=x, act=act)
         _check(h1, torch.float32)
         if h1b is not None:
             _check(h1b, torch.bfloat16)
-        self.lib.hidden1_fwd(net.ref, nets, net0, net_step, nets_per_in, x.shape[1], ptr, bs, rs,
-                             act, h1.data_ptr(), _p(h1b))
+        self.lib.hidden1_fwd(ctypes.byref(g), h1.data_ptr(), _p(h1b))
 
     def head_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, z2: Tensor,
                  act: int, h2: Tensor | None, out: Tensor) -> None:
@@ -154,178 +145,194 @@ class Kernels:
         _check(out, torch.float32)
         if h2 is not None:
             _check(h2, torch.float32)
-        self.lib.head_fwd(net.ref, nets, net0, net_step, z2.shape[1], z2.data_ptr(), _bf(z2), act,
-                          _p(h2), out.data_ptr())
+        g = self._nets(net, nets=nets, net0=net0, net_step=net_step, nets_per_in=1,
+                       M=z2.shape[1], x=None, act=act)
+        self.lib.head_fwd(ctypes.byref(g), z2.data_ptr(), _bf(z2), _p(h2), out.data_ptr())
 
     def mlp_fwd(self, net: MLPBuffers, *, nets: int, net0: int, net_step: int, nets_per_in: int,
                 x: Tensor, act: int, W2b: Tensor | None, out: Tensor, round_z2: bool = True) -> None:
         """Whole forward pass, out (nets, M, O); with ``W2b`` the hidden matmul is done as the
         bf16 training path does it (``round_z2``: torch's bf16 bmm, which rounds its output)."""
-        ptr, bs, rs = self._strided(x)
+        g = self._nets(net, nets=nets, net0=net0, net_step=net_step, nets_per_in=nets_per_in,
+                       M=x.shape[1], x=x, act=act)
         _check(out, torch.float32)
         if W2b is not None:
             _check(W2b, torch.bfloat16)
-        self.lib.mlp_fwd(net.ref, nets, net0, net_step, nets_per_in, x.shape[1], ptr, bs, rs, act,
-                         _p(W2b), int(round_z2), out.data_ptr())
+        self.lib.mlp_fwd(ctypes.byref(g), _p(W2b), int(round_z2), out.data_ptr())
 
-    def ppo_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, mb: Tensor, h2: Tensor,
-                     out: Tensor, coef: _PPOCoef, act: int, dz2: Tensor, stats: Tensor) -> None:
-        """PPO loss of agents a0.. (mb (K, M, 9) view), gradients of the output layer, dz2."""
-        if mb.dtype != torch.float32 or mb.stride(2) != 1 or mb.stride(1) != 9:
-            raise ValueError("mb must be a (K, M, 9) float32 view with contiguous rows")
+    def _loss(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, rows: Tensor, h2: Tensor,
+              out: Tensor, act: int, dz2: Tensor, stats: Tensor) -> abi.Loss:
+        """The loss_t of a loss kernel on the (K, M, row) view ``rows``."""
         for t in (h2, out, stats):
             _check(t, torch.float32)
         _check(dz2, dz2.dtype)
-        self.lib.ppo_loss_bwd(net.ref, grad.ref, a0, mb.shape[0], mb.shape[1], mb.data_ptr(),
-                              mb.stride(0), h2.data_ptr(), out.data_ptr(), ctypes.byref(coef), act,
-                              dz2.data_ptr(), _bf(dz2), stats.data_ptr())
+        K, M = rows.shape[0], rows.shape[1]
+        return abi.Loss(net.address, grad.address, a0, K, M, rows.data_ptr(), rows.stride(0),
+                        h2.data_ptr(), out.data_ptr(), dz2.data_ptr(), _bf(dz2), act,
+                        stats.data_ptr(), self._scratch(net, M))
+
+    def ppo_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, mb: Tensor, h2: Tensor,
+                     out: Tensor, coef: abi.PPOCoef, act: int, dz2: Tensor, stats: Tensor) -> None:
+        """PPO loss of agents a0.. (mb (K, M, PPO_ROW) view), gradients of the output layer, dz2."""
+        _check_rows(mb, PPO_ROW, "mb")
+        loss = self._loss(net, grad, a0=a0, rows=mb, h2=h2, out=out, act=act, dz2=dz2, stats=stats)
+        self.lib.ppo_loss_bwd(ctypes.byref(loss), ctypes.byref(coef))
 
     def dqn_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, batch: Tensor,
                      gamma: float, h2: Tensor, out: Tensor, target_out: Tensor, act: int,
                      dz2: Tensor, stats: Tensor) -> None:
-        """TD loss of agents a0.. (batch (K, M, 11)), gradients of the output layer, dz2."""
+        """TD loss of agents a0.. (batch (K, M, DQN_ROW)), gradients of the output layer, dz2."""
         _check(batch, torch.float32)
-        for t in (h2, out, target_out, stats):
-            _check(t, torch.float32)
-        _check(dz2, dz2.dtype)
-        self.lib.dqn_loss_bwd(net.ref, grad.ref, a0, batch.shape[0], batch.shape[1],
-                              batch.data_ptr(), batch.stride(0), gamma, h2.data_ptr(),
-                              out.data_ptr(), target_out.data_ptr(), act, dz2.data_ptr(),
-                              _bf(dz2), stats.data_ptr())
+        _check_rows(batch, DQN_ROW, "batch")
+        _check(target_out, torch.float32)
+        loss = self._loss(net, grad, a0=a0, rows=batch, h2=h2, out=out, act=act, dz2=dz2,
+                          stats=stats)
+        self.lib.dqn_loss_bwd(ctypes.byref(loss), target_out.data_ptr(), gamma)
 
     def hidden1_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, nets: int, net0: int,
                     nets_per_in: int, x: Tensor, h1: Tensor, dh1: Tensor, act: int) -> None:
         """Gradients of the input layer of nets net0.. from dh1 (nets, M, H1)."""
-        ptr, bs, rs = self._strided(x)
+        g = self._nets(net, nets=nets, net0=net0, net_step=1, nets_per_in=nets_per_in,
+                       M=x.shape[1], x=x, act=act)
         _check(h1, torch.float32)
         _check(dh1, dh1.dtype)
-        self.lib.hidden1_bwd(net.ref, grad.ref, nets, net0, nets_per_in, x.shape[1], ptr, bs, rs,
-                             h1.data_ptr(), dh1.data_ptr(), _bf(dh1), act)
+        self.lib.hidden1_bwd(ctypes.byref(g), grad.address, h1.data_ptr(), dh1.data_ptr(),
+                             _bf(dh1))
+
+    @staticmethod
+    def _trainer(params: MLPBuffers, grad: MLPBuffers | None = None, m: MLPBuffers | None = None,
+                 v: MLPBuffers | None = None, *, W2b: Tensor | None = None,
+                 W2tb: Tensor | None = None, W2t: Tensor | None = None, W2v: Tensor | None = None,
+                 W2tv: Tensor | None = None) -> abi.Trainer:
+        """The trainer_t of a trainer's buffers (None: not kept, or not needed by the call)."""
+        _check_shadows(W2b, W2tb=W2tb, W2v=W2v, W2tv=W2tv)
+        for t in (W2b, W2tb, W2v, W2tv):
+            if t is not None:
+                _check(t, torch.bfloat16)
+        if W2t is not None:
+            _check(W2t, torch.float32)
+        return abi.Trainer(params.address, *(None if b is None else b.address for b in (grad, m, v)),
+                           _p(W2b), _p(W2tb), _p(W2t), _p(W2v), _p(W2tv))
 
     def clip_adam(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers, *,
-                  a0: int, agents: int, nets_per_agent: int, gW2: Tensor, hyper: _Adam,
+                  a0: int, agents: int, nets_per_agent: int, gW2: Tensor, hyper: abi.Adam,
                   W2b: Tensor | None, W2tb: Tensor | None, W2t: Tensor | None,
                   norms: Tensor) -> None:
         """Per-agent clipping + Adam for agents a0..a0+agents-1; refreshes the W2 shadows."""
         _check(gW2, gW2.dtype)
         _check(norms, torch.float32)
-        self.lib.clip_adam(params.ref, grad.ref, m.ref, v.ref, a0, agents, nets_per_agent,
-                           gW2.data_ptr(), _bf(gW2), ctypes.byref(hyper), _p(W2b), _p(W2tb),
-                           _p(W2t), None, None, norms.data_ptr())
+        t = self._trainer(params, grad, m, v, W2b=W2b, W2tb=W2tb, W2t=W2t)
+        self.lib.clip_adam(ctypes.byref(t), ctypes.byref(hyper), a0, agents, nets_per_agent,
+                           gW2.data_ptr(), _bf(gW2), norms.data_ptr())
 
     def refresh_shadows(self, params: MLPBuffers, *, net0: int, nets: int, W2b: Tensor | None,
                         W2tb: Tensor | None, W2t: Tensor | None, W2v: Tensor | None = None,
                         W2tv: Tensor | None = None) -> None:
         """Recompute the W2 copies (see clip_adam in kernels.c) of nets net0..net0+nets-1."""
-        self.lib.refresh_shadows(params.ref, net0, nets, _p(W2b), _p(W2tb), _p(W2t), _p(W2v),
-                                 _p(W2tv))
+        t = self._trainer(params, W2b=W2b, W2tb=W2tb, W2t=W2t, W2v=W2v, W2tv=W2tv)
+        self.lib.refresh_shadows(ctypes.byref(t), net0, nets)
 
     def amx_workspace(self, rows: int) -> Tensor:
         """Scratch buffer for the AMX steps with minibatches of ``rows`` rows."""
         return torch.empty(int(self.lib.amx_workspace_floats(rows)))
 
-    def _check_amx_outputs(self, ws: Tensor, rows: int, stats: Tensor, norms: Tensor,
-                           entries: int, width: int) -> None:
-        """The C code trusts these sizes: refuse buffers too small for the call."""
-        if ws.numel() < self.lib.amx_workspace_floats(rows):
-            raise ValueError(f"AMX workspace too small for minibatches of {rows} rows")
-        if stats.numel() < entries * width or norms.numel() < entries:
-            raise ValueError("stats / norms buffers too small")
-
-    def ppo_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
-                            v: MLPBuffers, *, a0: int, mb: Tensor, coef: _PPOCoef, hyper: _Adam,
-                            W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
-                            norms: Tensor) -> None:
-        """Whole PPO minibatch step (forward, loss, backward, clip, Adam) of agents a0.. on AMX;
-        mb (K, M, 9) view with contiguous rows, M a multiple of 32."""
-        if mb.dtype != torch.float32 or mb.stride(2) != 1 or mb.stride(1) != 9 or mb.shape[1] % 32:
-            raise ValueError("mb must be a (K, M, 9) float32 view with contiguous rows, M % 32 == 0")
-        for t in (W2b, W2v, W2tv):
-            _check(t, torch.bfloat16)
+    def _amx_batch(self, a0: int, rows: Tensor, M: int, ws: Tensor, stats: Tensor,
+                   norms: Tensor, entries: int, width: int) -> abi.AMXBatch:
+        """The amx_batch_t of agents a0..a0 + rows.shape[0] - 1 with minibatches of M rows. The
+        C code trusts the sizes: refuse buffers too small for the call."""
         for t in (ws, stats, norms):
             _check(t, torch.float32)
-        self._check_amx_outputs(ws, mb.shape[1], stats, norms, mb.shape[0], 3)
-        rc = self.lib.ppo_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, a0, mb.shape[0], mb.shape[1],
-                                     mb.data_ptr(), mb.stride(0), ctypes.byref(coef),
-                                     ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
-                                     W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(),
-                                     norms.data_ptr())
-        _amx_ok(rc)
+        if M % AMX_ROWS:
+            raise ValueError(f"the AMX steps need minibatches of a multiple of {AMX_ROWS} rows, "
+                             f"got {M}")
+        if ws.numel() < self.lib.amx_workspace_floats(M):
+            raise ValueError(f"AMX workspace too small for minibatches of {M} rows")
+        if stats.numel() < entries * width or norms.numel() < entries:
+            raise ValueError("stats / norms buffers too small")
+        return abi.AMXBatch(a0, rows.shape[0], M, rows.data_ptr(), rows.stride(0), ws.data_ptr(),
+                            stats.data_ptr(), norms.data_ptr())
+
+    def ppo_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
+                            v: MLPBuffers, *, a0: int, mb: Tensor, coef: abi.PPOCoef,
+                            hyper: abi.Adam, W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor,
+                            stats: Tensor, norms: Tensor) -> None:
+        """Whole PPO minibatch step (forward, loss, backward, clip, Adam) of agents a0.. on AMX;
+        mb (K, M, PPO_ROW) view with contiguous rows, M a multiple of AMX_ROWS."""
+        _check_rows(mb, PPO_ROW, "mb")
+        t = self._trainer(params, grad, m, v, W2b=W2b, W2v=W2v, W2tv=W2tv)
+        b = self._amx_batch(a0, mb, mb.shape[1], ws, stats, norms, mb.shape[0], 3)
+        _amx_ok(self.lib.ppo_agents_step_amx(ctypes.byref(t), ctypes.byref(b), ctypes.byref(coef),
+                                             ctypes.byref(hyper)))
 
     def ppo_update_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers,
-                       *, a0: int, data: Tensor, minibatches: int, coef: _PPOCoef, hyper: _Adam,
-                       W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
-                       norms: Tensor) -> None:
-        """A whole PPO update of agents a0.., agent by agent: data (K, minibatches * M, 9)
+                       *, a0: int, data: Tensor, minibatches: int, coef: abi.PPOCoef,
+                       hyper: abi.Adam, W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor,
+                       stats: Tensor, norms: Tensor) -> None:
+        """A whole PPO update of agents a0.., agent by agent: data (K, minibatches * M, PPO_ROW)
         contiguous, minibatch i = rows [i M, (i + 1) M), Adam steps hyper.step + i.
         stats (K, minibatches, 3), norms (K, minibatches)."""
         _check(data, torch.float32)
+        _check_rows(data, PPO_ROW, "data")
         K, rows = data.shape[0], data.shape[1]
-        if data.shape[2] != 9 or rows % minibatches or (rows // minibatches) % 32:
-            raise ValueError("data must be (K, minibatches * M, 9) with M a multiple of 32")
-        for t in (W2b, W2v, W2tv):
-            _check(t, torch.bfloat16)
-        for t in (ws, stats, norms):
-            _check(t, torch.float32)
-        self._check_amx_outputs(ws, rows // minibatches, stats, norms, K * minibatches, 3)
-        rc = self.lib.ppo_update_amx(params.ref, grad.ref, m.ref, v.ref, a0, K, rows // minibatches,
-                                minibatches, data.data_ptr(), data.stride(0), ctypes.byref(coef),
-                                ctypes.byref(hyper), W2b.data_ptr(), W2v.data_ptr(),
-                                W2tv.data_ptr(), ws.data_ptr(), stats.data_ptr(), norms.data_ptr())
-        _amx_ok(rc)
+        if minibatches < 1 or rows % minibatches:
+            raise ValueError(f"data must be (K, minibatches * M, {PPO_ROW}): {rows} rows do not "
+                             f"split into {minibatches} minibatches")
+        t = self._trainer(params, grad, m, v, W2b=W2b, W2v=W2v, W2tv=W2tv)
+        b = self._amx_batch(a0, data, rows // minibatches, ws, stats, norms, K * minibatches, 3)
+        _amx_ok(self.lib.ppo_update_amx(ctypes.byref(t), ctypes.byref(b), minibatches,
+                                        ctypes.byref(coef), ctypes.byref(hyper)))
 
     def dqn_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
                             v: MLPBuffers, target: MLPBuffers, target_W2v: Tensor, *, a0: int,
-                            batch: Tensor, gamma: float, hyper: _Adam, W2b: Tensor, W2v: Tensor,
-                            W2tv: Tensor, ws: Tensor, stats: Tensor, norms: Tensor) -> None:
-        """Whole DQN step of agents a0.. on AMX; batch (K, M, 11) contiguous, M % 32 == 0."""
+                            batch: Tensor, gamma: float, hyper: abi.Adam, W2b: Tensor,
+                            W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
+                            norms: Tensor) -> None:
+        """Whole DQN step of agents a0.. on AMX; batch (K, M, DQN_ROW) contiguous, M a multiple
+        of AMX_ROWS."""
         _check(batch, torch.float32)
-        if batch.shape[1] % 32:
-            raise ValueError("the AMX step needs a batch size that is a multiple of 32")
-        for t in (target_W2v, W2b, W2v, W2tv):
-            _check(t, torch.bfloat16)
-        for t in (ws, stats, norms):
-            _check(t, torch.float32)
-        self._check_amx_outputs(ws, batch.shape[1], stats, norms, batch.shape[0], 2)
-        rc = self.lib.dqn_agents_step_amx(params.ref, grad.ref, m.ref, v.ref, target.ref,
-                                     target_W2v.data_ptr(), a0, batch.shape[0], batch.shape[1],
-                                     batch.data_ptr(), batch.stride(0), gamma, ctypes.byref(hyper),
-                                     W2b.data_ptr(), W2v.data_ptr(), W2tv.data_ptr(), ws.data_ptr(),
-                                     stats.data_ptr(), norms.data_ptr())
-        _amx_ok(rc)
+        _check_rows(batch, DQN_ROW, "batch")
+        t = self._trainer(params, grad, m, v, W2b=W2b, W2v=W2v, W2tv=W2tv)
+        _check(target_W2v, torch.bfloat16)
+        tt = abi.Trainer(target.address, None, None, None, None, None, None,
+                         target_W2v.data_ptr(), None)
+        b = self._amx_batch(a0, batch, batch.shape[1], ws, stats, norms, batch.shape[0], 2)
+        _amx_ok(self.lib.dqn_agents_step_amx(ctypes.byref(t), ctypes.byref(b), ctypes.byref(tt),
+                                             gamma, ctypes.byref(hyper)))
 
     def rollout(self, net: MLPBuffers, *, kind: int, agents: int, envs: int, steps: int, act: int,
                 W2b: Tensor | None, round_z2: bool, obs: Tensor, state: Tensor, elapsed: Tensor,
-                params: Tensor, consts: _EnvConsts, u: Tensor, rand_a: Tensor | None,
+                params: Tensor, consts: abi.EnvConsts, u: Tensor, rand_a: Tensor | None,
                 eps: Tensor | None, noise: Tensor, xs: Tensor, logits: Tensor | None,
                 actions: Tensor, final_obs: Tensor, terminated: Tensor, truncated: Tensor,
                 lengths: Tensor, scratch: Tensor) -> None:
-        """``steps`` env steps of ``agents`` x ``envs`` CartPoles (see rollout in kernels.c).
-        Per-step arrays have ``steps`` rows of B = agents * envs entries (x4 for states)."""
-        B = agents * envs
-        checks = [(obs, torch.float32, B * 4), (state, torch.float64, B * 4),
-                  (elapsed, torch.int64, B), (params, torch.float64, B * 7),
-                  (u, torch.float32, steps * B), (noise, torch.float64, steps * B * 4),
-                  (xs, torch.float32, steps * B * 4), (actions, torch.bool, steps * B),
-                  (final_obs, torch.float32, steps * B * 4), (terminated, torch.bool, steps * B),
-                  (truncated, torch.bool, steps * B), (lengths, torch.int64, steps * B),
-                  (scratch, torch.float32, B * 2)]
+        """``steps`` env steps of ``agents`` x ``envs`` CartPoles (see rollout in rollout.c).
+        Per-step arrays have ``steps`` rows of B = agents * envs entries (x OBS_DIM for states,
+        x O for logits); ``scratch`` (B, O) receives DQN's Q-values."""
+        B, O = agents * envs, net.sizes[3]
+        checks = [(obs, torch.float32, B * OBS_DIM), (state, torch.float64, B * OBS_DIM),
+                  (elapsed, torch.int64, B), (params, torch.float64, B * CP_PARAMS),
+                  (u, torch.float32, steps * B), (noise, torch.float64, steps * B * OBS_DIM),
+                  (xs, torch.float32, steps * B * OBS_DIM), (actions, torch.bool, steps * B),
+                  (final_obs, torch.float32, steps * B * OBS_DIM),
+                  (terminated, torch.bool, steps * B), (truncated, torch.bool, steps * B),
+                  (lengths, torch.int64, steps * B), (scratch, torch.float32, B * O)]
         if kind == 0:
-            checks.append((logits, torch.float32, steps * B * 2))
+            checks.append((logits, torch.float32, steps * B * O))
         else:
             checks += [(rand_a, torch.bool, steps * B), (eps, torch.float32, steps)]
         for t, dtype, numel in checks:
             _check(t, dtype)
             if t.numel() < numel:
                 raise ValueError(f"rollout buffer too small: {t.numel()} < {numel}")
-        self.lib.rollout(net.ref, kind, agents, envs, steps, act, _p(W2b), int(round_z2),
-                         obs.data_ptr(), state.data_ptr(), elapsed.data_ptr(), params.data_ptr(),
-                         ctypes.byref(consts), u.data_ptr(), _p(rand_a), _p(eps), noise.data_ptr(),
-                         xs.data_ptr(), _p(logits), actions.data_ptr(), final_obs.data_ptr(),
-                         terminated.data_ptr(), truncated.data_ptr(), lengths.data_ptr(),
-                         scratch.data_ptr())
-
-    EnvConsts = _EnvConsts
+        if W2b is not None:
+            _check(W2b, torch.bfloat16)
+        r = abi.Rollout(net.address, kind, act, _p(W2b), int(round_z2), agents, envs, steps,
+                        obs.data_ptr(), state.data_ptr(), elapsed.data_ptr(), params.data_ptr(),
+                        ctypes.addressof(consts), u.data_ptr(), _p(rand_a), _p(eps),
+                        noise.data_ptr(), xs.data_ptr(), _p(logits), actions.data_ptr(),
+                        final_obs.data_ptr(), terminated.data_ptr(), truncated.data_ptr(),
+                        lengths.data_ptr(), scratch.data_ptr(), self._scratch(net, envs))
+        self.lib.rollout(ctypes.byref(r))
 
     def hash32_fill(self, keys: Tensor, counter: int, n: int) -> Tensor:
         """(K, n) int64: :func:`symreward.rl.rng.hash32` of (keys[k], counter, lane i)."""
@@ -347,27 +354,26 @@ class Kernels:
         """One step of B CartPoles (see env.c): returns new_state (B, 4) float64, new_elapsed,
         obs (B, 4) float32, final_obs, terminated, truncated, episode_length."""
         B = state.shape[0]
-        _check(state, torch.float64)
-        _check(elapsed, torch.int64)
-        _check(push_right, torch.bool)
-        _check(params, torch.float64)
-        _check(noise, torch.float64)
-        new_state = torch.empty(B, 4, dtype=torch.float64)
+        for t, dtype, numel in ((state, torch.float64, B * OBS_DIM), (elapsed, torch.int64, B),
+                                (push_right, torch.bool, B), (params, torch.float64, B * CP_PARAMS),
+                                (noise, torch.float64, B * OBS_DIM)):
+            _check(t, dtype)
+            if t.numel() < numel:
+                raise ValueError(f"cartpole_step input too small: {t.numel()} < {numel}")
+        new_state = torch.empty(B, OBS_DIM, dtype=torch.float64)
         new_elapsed = torch.empty(B, dtype=torch.int64)
-        obs = torch.empty(B, 4)
-        final_obs = torch.empty(B, 4)
+        obs = torch.empty(B, OBS_DIM)
+        final_obs = torch.empty(B, OBS_DIM)
         terminated = torch.empty(B, dtype=torch.bool)
         truncated = torch.empty(B, dtype=torch.bool)
         length = torch.empty(B, dtype=torch.int64)
-        self.lib.cartpole_step(B, state.data_ptr(), elapsed.data_ptr(), push_right.data_ptr(),
-                               params.data_ptr(), noise.data_ptr(), reset_low, reset_high,
-                               max_steps, x_threshold, theta_threshold, new_state.data_ptr(),
-                               new_elapsed.data_ptr(), obs.data_ptr(), final_obs.data_ptr(),
-                               terminated.data_ptr(), truncated.data_ptr(), length.data_ptr())
+        step = abi.CartPoleStep(B, state.data_ptr(), elapsed.data_ptr(), push_right.data_ptr(),
+                                params.data_ptr(), noise.data_ptr(), new_state.data_ptr(),
+                                new_elapsed.data_ptr(), obs.data_ptr(), final_obs.data_ptr(),
+                                terminated.data_ptr(), truncated.data_ptr(), length.data_ptr())
+        consts = abi.EnvConsts(reset_low, reset_high, x_threshold, theta_threshold, max_steps)
+        self.lib.cartpole_step(ctypes.byref(step), ctypes.byref(consts))
         return new_state, new_elapsed, obs, final_obs, terminated, truncated, length
-
-    PPOCoef = _PPOCoef
-    Adam = _Adam
 
 
 _kernels: Kernels | None = None

@@ -1,12 +1,13 @@
 """Build and load the C kernels (``kernels.c``: networks, losses, Adam, AMX; ``env.c``:
-CartPole; ``rollout.c``; ``rng.c``) with the system C compiler.
+CartPole; ``rollout.c``; ``rng.c``; ``abi.c``: the struct layouts) with the system C compiler.
 
 The library is compiled on first use with ``-O3 -march=native`` into a per-user cache
 (``$SYMREWARD_CACHE`` or ``~/.cache/symreward``, or ``$TMPDIR/symreward-<uid>`` where that cannot
 be created or written), keyed by the source, the flags, the compiler and this CPU's feature
 flags, so a cache shared between machines never hands one CPU another's build. Compiling takes a
 few seconds. Where no compiler is found or the build fails, :func:`load` returns None and the
-trainers fall back to their torch implementation.
+trainers fall back to their torch implementation. ``$SYMREWARD_NATIVE_CFLAGS`` adds compiler
+options (a sanitizer, fewer instruction sets) to a build of its own.
 
 The key is computed from world-readable inputs, so anyone can compute the library's name: a file
 is loaded only because the cache vouches for it, never because of its name. Cache folders are
@@ -27,6 +28,7 @@ import errno
 import fcntl
 import hashlib
 import os
+import shlex
 import shutil
 import stat
 import subprocess
@@ -37,7 +39,7 @@ import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["load", "build_error", "cache_dir"]
+__all__ = ["load", "build_error", "cache_dir", "extra_flags"]
 
 # Each source with its compile flags. The network kernels use fast-math (reassociated sums,
 # vectorised reductions); the environment must round exactly like gymnasium, so it is compiled
@@ -50,12 +52,19 @@ SOURCES = {
     _HERE / "env.c": ("-O2", "-fno-fast-math", "-ffp-contract=off", "-std=c99", "-fPIC"),
     _HERE / "rollout.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
     _HERE / "rng.c": ("-O3", "-march=native", "-std=c99", "-fPIC"),
+    _HERE / "abi.c": ("-O2", "-std=c11", "-fPIC"),  # the struct layouts, for the ABI test
 }
 HEADERS = (_HERE / "common.h",)
 # x86 extras, tried first and dropped if the compiler rejects them (another architecture, an old
 # compiler): 512-bit vectors where the CPU has them, and the AMX intrinsics (that code only runs
 # where kernels.c's amx_enable() finds the CPU and the OS ready for it).
 OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")}
+# Flags added after all of the above to every compile and to the link, for builds made to be
+# checked (tests/test_native_sanitizers.py): "-fsanitize=address,undefined", or
+# "-mno-avx512f -mno-amx-tile -mno-amx-bf16" for the portable loops on a CPU with AVX-512. Part
+# of the cache key, so such a build never stands in for the normal one.
+EXTRA_FLAGS_VAR = "SYMREWARD_NATIVE_CFLAGS"
+_EXTRA_FLAG_PREFIXES = ("-f", "-m", "-O", "-g", "-D", "-U", "-W")
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -106,12 +115,25 @@ def _run(cmd: list[str], cc: str) -> None:
         raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[-2000:]}")
 
 
-def _cache_key(cc: str) -> str:
-    """Hash of everything the build depends on: sources, flags, compiler version, CPU flags."""
+def extra_flags() -> tuple[str, ...]:
+    """The compiler options in ``$SYMREWARD_NATIVE_CFLAGS`` (split as a shell would); raises
+    RuntimeError for a word that is not an option of the kinds allowed there."""
+    flags = tuple(shlex.split(os.environ.get(EXTRA_FLAGS_VAR, "")))
+    for flag in flags:
+        if not flag.startswith(_EXTRA_FLAG_PREFIXES):
+            raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {flag!r} is not allowed (only compiler "
+                               f"options starting with {', '.join(_EXTRA_FLAG_PREFIXES)})")
+    return flags
+
+
+def _cache_key(cc: str, extra: tuple[str, ...] = ()) -> str:
+    """Hash of everything the build depends on: sources, flags (``extra``: see
+    :func:`extra_flags`), compiler version, CPU flags."""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
     parts = [f"{src.name}\n{src.read_text()}\n{' '.join(flags)} "
              f"{' '.join(OPTIONAL_FLAGS.get(src, ()))}" for src, flags in SOURCES.items()]
     parts += [h.read_text() for h in HEADERS]
+    parts.append(" ".join(extra))
     return hashlib.sha256("\n".join([*parts, version, _cpu_flags()]).encode()).hexdigest()[:16]
 
 
@@ -224,21 +246,22 @@ def _open_verified(lib: Path) -> int | None:
 
 # --- building -----------------------------------------------------------------------------------
 
-def _compile(cc: str, folder: Path) -> Path:
-    """Compile and link the library into a new file in ``folder`` (0700); its path."""
+def _compile(cc: str, folder: Path, extra: tuple[str, ...] = ()) -> Path:
+    """Compile and link the library into a new file in ``folder`` (0700), with ``extra`` flags
+    last everywhere (see :func:`extra_flags`); its path."""
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
     os.close(fd)
     objs = [f"{tmp}.{src.stem}.o" for src in SOURCES]
     try:
         for (src, flags), obj in zip(SOURCES.items(), objs):
-            extra = OPTIONAL_FLAGS.get(src, ())
+            optional = OPTIONAL_FLAGS.get(src, ())
             try:
-                _run([cc, *flags, *extra, "-c", "-o", obj, str(src)], cc)
+                _run([cc, *flags, *optional, *extra, "-c", "-o", obj, str(src)], cc)
             except RuntimeError:
-                if not extra:
+                if not optional:
                     raise
-                _run([cc, *flags, "-c", "-o", obj, str(src)], cc)
-        _run([cc, "-shared", "-o", tmp, *objs, "-lm"], cc)
+                _run([cc, *flags, *extra, "-c", "-o", obj, str(src)], cc)
+        _run([cc, "-shared", *extra, "-o", tmp, *objs, "-lm"], cc)
         os.chmod(tmp, 0o700)  # the linker applies the umask; the cache checks want it private
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -301,7 +324,7 @@ def _dlopen(fd: int, path: Path) -> ctypes.CDLL:
     return ctypes.CDLL(via_proc if os.path.exists(via_proc) else str(path))
 
 
-def _load_cached(cc: str, folder: Path, key: str) -> ctypes.CDLL:
+def _load_cached(cc: str, folder: Path, key: str, extra: tuple[str, ...]) -> ctypes.CDLL:
     """The library from the checked cache ``folder``, built and installed there if missing or
     damaged. Raises :class:`_Untrusted` if what is there could be someone else's."""
     lib = folder / f"kernels-{key}.so"
@@ -309,7 +332,7 @@ def _load_cached(cc: str, folder: Path, key: str) -> ctypes.CDLL:
         fd = _open_verified(lib)
         if fd is None:
             _announce_build()
-            _install(_compile(cc, folder), lib)
+            _install(_compile(cc, folder, extra), lib)
             fd = _open_verified(lib)
             if fd is None:
                 raise RuntimeError(f"the library just built at {lib} does not match its digest")
@@ -319,11 +342,11 @@ def _load_cached(cc: str, folder: Path, key: str) -> ctypes.CDLL:
         os.close(fd)
 
 
-def _load_private(cc: str) -> ctypes.CDLL:
+def _load_private(cc: str, extra: tuple[str, ...]) -> ctypes.CDLL:
     """Build the library into a fresh private folder, load it and remove the folder."""
     folder = Path(tempfile.mkdtemp(prefix="symreward-native-"))
     try:
-        built = _compile(cc, folder)
+        built = _compile(cc, folder, extra)
         fd = _open_private(built)
         if fd is None:
             raise RuntimeError(f"the library just built at {built} is gone")
@@ -348,15 +371,16 @@ def _usable_cache_folder() -> Path:
 
 def _build_and_load(cc: str) -> ctypes.CDLL:
     """The kernel library from the cache, or from a private build where the cache is unsafe."""
-    key = _cache_key(cc)
+    extra = extra_flags()
+    key = _cache_key(cc, extra)
     try:
-        return _load_cached(cc, _usable_cache_folder(), key)
+        return _load_cached(cc, _usable_cache_folder(), key, extra)
     except _Untrusted as why:
         warnings.warn(f"symreward: not using the kernel cache: {why}; building a private copy "
                       "for this process (make that path yours and not writable by others, or "
                       "set SYMREWARD_CACHE to a folder only you can write)", RuntimeWarning,
                       stacklevel=3)
-        return _load_private(cc)
+        return _load_private(cc, extra)
 
 
 def load() -> ctypes.CDLL | None:

@@ -6,36 +6,42 @@
 
 #include "common.h"
 
-/* params (B, 7): force_mag, polemass_length, total_mass, gravity, length, masspole, tau.
- * state (B, 4) and elapsed (B) are read; new_state, new_elapsed and the outputs are written
- * (new_state may be state and new_elapsed elapsed: each env is read before it is written). */
-void cartpole_step(int64_t B, const double *state, const int64_t *elapsed, const uint8_t *push_right,
-                   const double *params, const double *noise, double reset_low, double reset_high,
-                   int64_t max_steps, double x_threshold, double theta_threshold,
-                   double *new_state, int64_t *new_elapsed, float *obs, float *final_obs,
-                   uint8_t *terminated, uint8_t *truncated, int64_t *episode_length) {
-    const double span = reset_high - reset_low;
+/* One step of s->B CartPoles (see cartpole_step_t in common.h). Each env is read before it is
+ * written, so new_state may be state and new_elapsed elapsed. */
+void cartpole_step(const cartpole_step_t *s, const env_consts_t *c) {
+    const int64_t B = s->B, max_steps = c->max_steps;
+    const double reset_low = c->reset_low, span = c->reset_high - c->reset_low;
+    const double x_threshold = c->x_threshold, theta_threshold = c->theta_threshold;
+    const double *state = s->state, *params = s->params, *noise = s->noise;
+    const int64_t *elapsed = s->elapsed;
+    const uint8_t *push_right = s->push_right;
+    double *new_state = s->new_state;
+    int64_t *new_elapsed = s->new_elapsed, *episode_length = s->episode_length;
+    float *obs = s->obs, *final_obs = s->final_obs;
+    uint8_t *terminated = s->terminated, *truncated = s->truncated;
     for (int64_t b = 0; b < B; b++) {
-        const double *s = state + 4 * b, *p = params + 7 * b;
-        const double x = s[0], x_dot = s[1], theta = s[2], theta_dot = s[3];
-        const double force = push_right[b] ? p[0] : -p[0];
+        const double *st = state + OBS_DIM * b, *p = params + CP_PARAMS * b;
+        const double x = st[0], x_dot = st[1], theta = st[2], theta_dot = st[3];
+        const double force = push_right[b] ? p[CP_FORCE_MAG] : -p[CP_FORCE_MAG];
         const double costheta = cos(theta), sintheta = sin(theta);
-        const double temp = (force + p[1] * (theta_dot * theta_dot) * sintheta) / p[2];
-        const double thetaacc = (p[3] * sintheta - costheta * temp) /
-                                (p[4] * (4.0 / 3.0 - p[5] * (costheta * costheta) / p[2]));
-        const double xacc = temp - p[1] * thetaacc * costheta / p[2];
-        const double tau = p[6];
-        const double nx[4] = {x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot,
-                              theta_dot + tau * thetaacc};
+        const double temp = (force + p[CP_POLEMASS_LENGTH] * (theta_dot * theta_dot) * sintheta) /
+                            p[CP_TOTAL_MASS];
+        const double thetaacc =
+            (p[CP_GRAVITY] * sintheta - costheta * temp) /
+            (p[CP_LENGTH] * (4.0 / 3.0 - p[CP_MASSPOLE] * (costheta * costheta) / p[CP_TOTAL_MASS]));
+        const double xacc = temp - p[CP_POLEMASS_LENGTH] * thetaacc * costheta / p[CP_TOTAL_MASS];
+        const double tau = p[CP_TAU];
+        const double nx[OBS_DIM] = {x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot,
+                                    theta_dot + tau * thetaacc};
         const int term = fabs(nx[0]) > x_threshold || fabs(nx[2]) > theta_threshold;
         const int64_t e = elapsed[b] + 1;
         const int trunc = e >= max_steps;
         const int done = term || trunc;
-        double *ns = new_state + 4 * b;
-        for (int i = 0; i < 4; i++) {
-            ns[i] = done ? reset_low + span * noise[4 * b + i] : nx[i];
-            obs[4 * b + i] = (float)ns[i];
-            final_obs[4 * b + i] = (float)nx[i];
+        double *ns = new_state + OBS_DIM * b;
+        for (int i = 0; i < OBS_DIM; i++) {
+            ns[i] = done ? reset_low + span * noise[OBS_DIM * b + i] : nx[i];
+            obs[OBS_DIM * b + i] = (float)ns[i];
+            final_obs[OBS_DIM * b + i] = (float)nx[i];
         }
         new_elapsed[b] = done ? 0 : e;
         terminated[b] = (uint8_t)term;

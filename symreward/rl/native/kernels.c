@@ -20,10 +20,45 @@
 
 #include "common.h"
 
-/* The thesis's networks (4 -> 64 -> 64 -> 2) get their own copy of each kernel with the sizes as
- * constants (fully unrolled inner loops, no aliasing checks): about 2x faster. */
-#define STANDARD(n) ((n)->I == 4 && (n)->H1 == 64 && (n)->H2 == 64 && (n)->O == 2)
 #define INLINE static inline __attribute__((always_inline))
+
+/* The thesis's networks (STD_* in common.h) get their own copy of each kernel with the sizes as
+ * constants (fully unrolled inner loops, no aliasing checks): about 2x faster. */
+#define STANDARD(n) ((n)->I == STD_I && (n)->H1 == STD_H1 && (n)->H2 == STD_H2 && (n)->O == STD_O)
+
+/* The scratch arrays of each loop nest below, as X(name, floats) for nets of sizes
+ * I -> H1 -> H2 -> O (an "X-macro": SIZE_DISPATCH declares, carves and passes them). */
+#define RB 4 /* mlp_fwd_body's rows per block */
+#define NO_ARRAYS(X, I, H1, H2, O)
+#define HEAD_FWD_ARRAYS(X, I, H1, H2, O) X(w3t, (O) * (H2)) X(hrow, (H2))
+#define MLP_FWD_ARRAYS(X, I, H1, H2, O) X(h1, RB * (H1)) X(z, RB * (H2)) X(w, (H2)) X(w3t, (O) * (H2))
+#define HEAD_BWD_ARRAYS(X, I, H1, H2, O) X(w3t, (O) * (H2)) X(g3t, (O) * (H2)) X(gb, (H2)) X(dz, (H2))
+#define HIDDEN1_BWD_ARRAYS(X, I, H1, H2, O) X(gw, (I) * (H1)) X(gb, (H1)) X(dz, (H1))
+
+#define LOCAL_ARRAY_(name, floats) float name##_[floats];
+#define CARVE_(name, floats) float *name##_ = cursor_; cursor_ += (floats);
+#define ARG_(name, floats) name##_,
+#define FLOATS_(name, floats) + (floats)
+
+/* Run body(..., arrays..., I, H1, H2, O), the loop nest of an exported kernel, for the sizes of
+ * net n: for the standard sizes with them as constants and its ARRAYS as local arrays (a few kB,
+ * fixed), otherwise with n's sizes and the arrays carved out of scratch, the caller's buffer of
+ * kernel_scratch_floats() floats. No stack array depends on a size given at run time. */
+#define SIZE_DISPATCH(n, scratch, ARRAYS, body, ...)                                               \
+    do {                                                                                           \
+        if (STANDARD(n)) {                                                                         \
+            ARRAYS(LOCAL_ARRAY_, STD_I, STD_H1, STD_H2, STD_O)                                     \
+            body(__VA_ARGS__, ARRAYS(ARG_, STD_I, STD_H1, STD_H2, STD_O) STD_I, STD_H1, STD_H2,    \
+                 STD_O);                                                                           \
+        } else {                                                                                   \
+            const int64_t I_ = (n)->I, H1_ = (n)->H1, H2_ = (n)->H2, O_ = (n)->O;                  \
+            float *cursor_ = (scratch);                                                            \
+            (void)cursor_;                                                                         \
+            ARRAYS(CARVE_, I_, H1_, H2_, O_)                                                       \
+            body(__VA_ARGS__, ARRAYS(ARG_, I_, H1_, H2_, O_) I_, H1_, H2_, O_);                    \
+        }                                                                                          \
+    } while (0)
+
 INLINE void act_row(float *h, const int64_t n, int act);
 INLINE void f2bf_row(const float *src, uint16_t *dst, const int64_t n);
 
@@ -216,13 +251,17 @@ static void head_std(const float *b2, const float *W3, const float *b3, const vo
 #endif
 
 /* ---------------------------------------------------------------------------------------------
- * Input layer: h1 = act(x @ W1 + b1) for nets p = net0 + j * net_step, j < nets.
- * Net j reads input block j / nets_per_in: x + block * x_block_stride, row m at m * x_row_stride.
+ * Input layer: h1 = act(x @ W1 + b1) for the nets of g (see nets_t in common.h).
  * h1 (nets, M, H1) fp32 (always, for the backward pass); h1b the same in bf16 when not NULL. */
-INLINE void hidden1_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in,
-                 int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride, int act,
-                 float *h1, uint16_t *h1b,
-    const int64_t I, const int64_t H) {
+INLINE void hidden1_fwd_body(const nets_t *g, float *h1, uint16_t *h1b, const int64_t I,
+                             const int64_t H, const int64_t H2, const int64_t O) {
+    (void)H2, (void)O;
+    const mlp_t *n = g->net;
+    const int64_t nets = g->nets, net0 = g->net0, net_step = g->net_step;
+    const int64_t nets_per_in = g->nets_per_in, M = g->M;
+    const int64_t x_block_stride = g->x_block_stride, x_row_stride = g->x_row_stride;
+    const float *x = g->x;
+    const int act = g->act;
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j * net_step;
         const float *W = n->W1 + p * I * H, *b = n->b1 + p * H;
@@ -251,22 +290,20 @@ INLINE void hidden1_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t
     }
 }
 
-void hidden1_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in,
-                 int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride, int act,
-                 float *h1, uint16_t *h1b) {
-    if (STANDARD(n))
-        hidden1_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act, h1, h1b, 4, 64);
-    else
-        hidden1_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act, h1, h1b, n->I, n->H1);
+void hidden1_fwd(const nets_t *g, float *h1, uint16_t *h1b) {
+    SIZE_DISPATCH(g->net, g->scratch, NO_ARRAYS, hidden1_fwd_body, g, h1, h1b);
 }
 
-/* Output layer after torch's hidden matmul: h2 = act(z2 + b2), out = h2 @ W3 + b3.
- * z2 (nets, M, H2) fp32 or bf16; h2 (nets, M, H2) fp32 or NULL; out (nets, M, O). */
-INLINE void head_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t M,
-              const void *z2, int z2_bf16, int act, float *h2, float *out,
-    const int64_t H, const int64_t O) {
-    float hr_local[H];
-    float w3t[O * H];
+/* Output layer after torch's hidden matmul: h2 = act(z2 + b2), out = h2 @ W3 + b3 for the nets
+ * of g (its x, nets_per_in unused). z2 (nets, M, H2) fp32 or bf16; h2 (nets, M, H2) fp32 or
+ * NULL; out (nets, M, O). Scratch: w3t (O, H2) W3 transposed, hrow (H2) one row of h2. */
+INLINE void head_fwd_body(const nets_t *g, const void *z2, int z2_bf16, float *h2, float *out,
+                          float *restrict w3t, float *restrict hr_local, const int64_t I,
+                          const int64_t H1, const int64_t H, const int64_t O) {
+    (void)I, (void)H1;
+    const mlp_t *n = g->net;
+    const int64_t nets = g->nets, net0 = g->net0, net_step = g->net_step, M = g->M;
+    const int act = g->act;
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j * net_step;
         const float *b2 = n->b2 + p * H, *W3 = n->W3 + p * H * O, *b3 = n->b3 + p * O;
@@ -296,25 +333,26 @@ INLINE void head_fwd_body(const mlp_t *n, int64_t nets, int64_t net0, int64_t ne
     }
 }
 
-void head_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t M,
-              const void *z2, int z2_bf16, int act, float *h2, float *out) {
-    if (STANDARD(n))
-        head_fwd_body(n, nets, net0, net_step, M, z2, z2_bf16, act, h2, out, 64, 2);
-    else
-        head_fwd_body(n, nets, net0, net_step, M, z2, z2_bf16, act, h2, out, n->H2, n->O);
+void head_fwd(const nets_t *g, const void *z2, int z2_bf16, float *h2, float *out) {
+    SIZE_DISPATCH(g->net, g->scratch, HEAD_FWD_ARRAYS, head_fwd_body, g, z2, z2_bf16, h2, out);
 }
 
-/* Whole forward pass in fp32 for small M (rollouts): out (nets, M, O).
+/* Whole forward pass in fp32 for small M (rollouts) of the nets of g: out (nets, M, O).
  * W2b: when not NULL, the hidden matmul uses these bf16 weights (n, H1, H2) and bf16-rounded h1,
  * accumulates in fp32 and, with round_z2, rounds z2 to bf16: what the bf16 training path computes
  * (torch's bf16 bmm rounds its output; the AMX path keeps it in fp32).
- * Rows go in blocks of 4 so that each row of W2 is loaded (and converted) once per block. */
-#define RB 4
-static inline __attribute__((always_inline)) void mlp_fwd_body(
-    const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in, int64_t M,
-    const float *x, int64_t x_block_stride, int64_t x_row_stride, int act, const uint16_t *W2b,
-    int round_z2, float *out, const int64_t I, const int64_t H1, const int64_t H2, const int64_t O) {
-    float h1[RB][H1], z[RB][H2], w[H2], w3t[O * H2];
+ * Rows go in blocks of RB so that each row of W2 is loaded (and converted) once per block.
+ * Scratch: h1 (RB, H1) and z (RB, H2) of a block of rows, w a row of W2, w3t W3 transposed. */
+INLINE void mlp_fwd_body(const nets_t *g, const uint16_t *W2b, int round_z2, float *out,
+                         float *restrict h1, float *restrict z, float *restrict w,
+                         float *restrict w3t, const int64_t I, const int64_t H1, const int64_t H2,
+                         const int64_t O) {
+    const mlp_t *n = g->net;
+    const int64_t nets = g->nets, net0 = g->net0, net_step = g->net_step;
+    const int64_t nets_per_in = g->nets_per_in, M = g->M;
+    const int64_t x_block_stride = g->x_block_stride, x_row_stride = g->x_row_stride;
+    const float *x = g->x;
+    const int act = g->act;
     for (int64_t j = 0; j < nets; j++) {
         const int64_t p = net0 + j * net_step;
         const float *W1 = n->W1 + p * I * H1, *b1 = n->b1 + p * H1;
@@ -328,15 +366,15 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
             const int64_t R = M - m0 < RB ? M - m0 : RB;
             for (int64_t r = 0; r < R; r++) {
                 const float *xr = xb + (m0 + r) * x_row_stride;
-                for (int64_t o = 0; o < H1; o++) h1[r][o] = b1[o];
+                for (int64_t o = 0; o < H1; o++) h1[r * H1 + o] = b1[o];
                 for (int64_t i = 0; i < I; i++) {
                     const float xv = xr[i];
-                    for (int64_t o = 0; o < H1; o++) h1[r][o] += xv * W1[i * H1 + o];
+                    for (int64_t o = 0; o < H1; o++) h1[r * H1 + o] += xv * W1[i * H1 + o];
                 }
-                act_row(h1[r], H1, act);
+                act_row(h1 + r * H1, H1, act);
                 if (W2h)
-                    for (int64_t o = 0; o < H1; o++) h1[r][o] = bf2f(f2bf(h1[r][o]));
-                for (int64_t o = 0; o < H2; o++) z[r][o] = 0.0f;
+                    for (int64_t o = 0; o < H1; o++) h1[r * H1 + o] = bf2f(f2bf(h1[r * H1 + o]));
+                for (int64_t o = 0; o < H2; o++) z[r * H2 + o] = 0.0f;
             }
             for (int64_t i = 0; i < H1; i++) {
                 if (W2h)
@@ -344,37 +382,31 @@ static inline __attribute__((always_inline)) void mlp_fwd_body(
                 else
                     for (int64_t o = 0; o < H2; o++) w[o] = W2[i * H2 + o];
                 for (int64_t r = 0; r < R; r++) {
-                    const float hv = h1[r][i];
-                    for (int64_t o = 0; o < H2; o++) z[r][o] += hv * w[o];
+                    const float hv = h1[r * H1 + i];
+                    for (int64_t o = 0; o < H2; o++) z[r * H2 + o] += hv * w[o];
                 }
             }
             for (int64_t r = 0; r < R; r++) {
                 if (W2h && round_z2)
-                    for (int64_t o = 0; o < H2; o++) z[r][o] = bf2f(f2bf(z[r][o]));
-                for (int64_t o = 0; o < H2; o++) z[r][o] += b2[o];
-                act_row(z[r], H2, act);
+                    for (int64_t o = 0; o < H2; o++) z[r * H2 + o] = bf2f(f2bf(z[r * H2 + o]));
+                for (int64_t o = 0; o < H2; o++) z[r * H2 + o] += b2[o];
+                act_row(z + r * H2, H2, act);
                 for (int64_t o = 0; o < O; o++)
-                    out[(j * M + m0 + r) * O + o] = b3[o] + dot(z[r], w3t + o * H2, H2);
+                    out[(j * M + m0 + r) * O + o] = b3[o] + dot(z + r * H2, w3t + o * H2, H2);
             }
         }
     }
 }
 
-void mlp_fwd(const mlp_t *n, int64_t nets, int64_t net0, int64_t net_step, int64_t nets_per_in,
-             int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride, int act,
-             const uint16_t *W2b, int round_z2, float *out) {
-    if (STANDARD(n))
-        mlp_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act,
-                     W2b, round_z2, out, 4, 64, 64, 2);
-    else
-        mlp_fwd_body(n, nets, net0, net_step, nets_per_in, M, x, x_block_stride, x_row_stride, act,
-                     W2b, round_z2, out, n->I, n->H1, n->H2, n->O);
+void mlp_fwd(const nets_t *g, const uint16_t *W2b, int round_z2, float *out) {
+    SIZE_DISPATCH(g->net, g->scratch, MLP_FWD_ARRAYS, mlp_fwd_body, g, W2b, round_z2, out);
 }
 
 /* ---------------------------------------------------------------------------------------------
  * Backward through the output layer of one net, given dout (M, O) = d loss / d out:
  * gW3 (H2, O) and gb3 (O) are overwritten, dz2 (M, H2) = (dout @ W3^T) * act'(h2) is written
- * (fp32 or bf16) and gb2 (H2) = sum_m dz2. */
+ * (fp32 or bf16) and gb2 (H2) = sum_m dz2. Scratch (HEAD_BWD_ARRAYS): W3 transposed and its
+ * gradient (O, H2), gb2 and one row of dz2 (H2). */
 #if defined(__AVX512F__)
 /* head_bwd_net for H = 64, O = 2 with every accumulator in registers */
 static void head_bwd_std(int64_t M, const float *h2, const float *dout, const float *W3, int act,
@@ -432,14 +464,14 @@ static void head_bwd_std(int64_t M, const float *h2, const float *dout, const fl
 
 INLINE void head_bwd_net(int64_t M, int64_t H, int64_t O, const float *h2, const float *dout,
                          const float *W3, int act, float *gW3, float *gb3, void *dz2, int dz2_bf16,
-                         float *gb2) {
+                         float *gb2, float *restrict w3t, float *restrict g3t,
+                         float *restrict gb, float *restrict dz) {
 #if defined(__AVX512F__)
     if (H == 64 && O == 2) {
         head_bwd_std(M, h2, dout, W3, act, gW3, gb3, dz2, dz2_bf16, gb2);
         return;
     }
 #endif
-    float w3t[O * H], g3t[O * H], gb[H], dz[H];
     for (int64_t k = 0; k < H; k++)
         for (int64_t o = 0; o < O; o++) w3t[o * H + k] = W3[k * O + o];
     for (int64_t i = 0; i < O * H; i++) g3t[i] = 0.0f;
@@ -475,23 +507,17 @@ INLINE void head_bwd_net(int64_t M, int64_t H, int64_t O, const float *h2, const
     memcpy(gb2, gb, sizeof(float) * H);
 }
 
-typedef struct {
-    float clip_coef, ent_coef, vf_coef;
-    int32_t norm_adv, clip_vloss;
-} ppo_coef_t;
-
 static inline float softplus_f(float d) { return d > 20.0f ? d : log1pf(expf(d)); }
 
 /* PPO loss of one agent's minibatch and its gradient with respect to the two networks' outputs.
- * rows: row m at rows + m * 9, columns obs(4), action, old logprob, advantage, return, old value;
- * oa, oc (M, O): actor and critic outputs. Writes dact, dcrit (M, O) and stats[0..2]: loss,
- * value loss, entropy (means over the minibatch). */
+ * rows: row m at rows + m * PPO_ROW (columns: see ppo_column in common.h); oa, oc (M, O): actor
+ * and critic outputs. Writes adv (M, the advantages used), dact, dcrit (M, O) and stats[0..2]:
+ * loss, value loss, entropy (means over the minibatch). */
 INLINE void ppo_loss_rows(const float *rows, int64_t M, const float *oa, const float *oc,
-                          const ppo_coef_t *c, float *dact, float *dcrit, float *stats,
-                          const int64_t O) {
-    float adv[M];
+                          const ppo_coef_t *c, float *adv, float *dact, float *dcrit,
+                          float *stats, const int64_t O) {
     const float inv_m = 1.0f / (float)M, cc = c->clip_coef;
-    for (int64_t m = 0; m < M; m++) adv[m] = rows[m * 9 + 6];
+    for (int64_t m = 0; m < M; m++) adv[m] = rows[m * PPO_ROW + PPO_ADVANTAGE];
     if (c->norm_adv) {
         double s = 0.0, s2 = 0.0;
         for (int64_t m = 0; m < M; m++) s += adv[m];
@@ -502,8 +528,9 @@ INLINE void ppo_loss_rows(const float *rows, int64_t M, const float *oa, const f
     }
     double pg_sum = 0.0, v_sum = 0.0, ent_sum = 0.0;
     for (int64_t m = 0; m < M; m++) {
-        const float *r = rows + m * 9;
-        const float a = r[4], old_logp = r[5], ret = r[7], old_v = r[8];
+        const float *r = rows + m * PPO_ROW;
+        const float a = r[PPO_ACTION], old_logp = r[PPO_LOGPROB], ret = r[PPO_RETURN];
+        const float old_v = r[PPO_VALUE];
         const float d = oa[m * O + 1] - oa[m * O + 0], v = oc[m * O + 0];
         const float logp0 = -softplus_f(d), logp1 = d + logp0;
         const float p1 = 1.0f / (1.0f + expf(-d)), p0 = 1.0f - p1;
@@ -540,54 +567,54 @@ INLINE void ppo_loss_rows(const float *rows, int64_t M, const float *oa, const f
     stats[2] = en;
 }
 
-/* PPO loss of agents a0..a0+K-1 (actor = net 2a, critic = net 2a+1) and its backward pass to
- * the hidden layer. mb: agent k's minibatch row m at mb + k * mb_agent_stride + m * 9 (see
- * ppo_loss_rows). h2, out: (2K, M, H2), (2K, M, 2) from head_fwd. Writes the output-layer
- * gradients of those nets into g, dz2 (2K, M, H2) and stats (K, 3). */
-INLINE void ppo_loss_bwd_body(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
-                  const float *mb, int64_t mb_agent_stride, const float *h2, const float *out,
-                  const ppo_coef_t *c, int act, void *dz2, int dz2_bf16, float *stats,
-    const int64_t H, const int64_t O) {
-    float dact[M * O], dcrit[M * O];
+/* PPO loss of the agents of l (actor = net 2a, critic = net 2a+1; see loss_t in common.h and
+ * ppo_loss_rows) and its backward pass to the hidden layer: h2, out, dz2 are (2K, M, .).
+ * l->scratch: the rows' scratch (LOSS_ROWS_FLOATS); the other four: head_bwd_net's. */
+INLINE void ppo_loss_bwd_body(const loss_t *l, const ppo_coef_t *c, float *w3t, float *g3t,
+                              float *gb, float *dz, const int64_t I, const int64_t H1,
+                              const int64_t H, const int64_t O) {
+    (void)I, (void)H1;
+    const mlp_t *n = l->net, *g = l->grad;
+    const int64_t a0 = l->a0, K = l->K, M = l->M, mb_agent_stride = l->agent_stride;
+    const float *mb = l->rows, *h2 = l->h2, *out = l->out;
+    void *dz2 = l->dz2;
+    const int dz2_bf16 = l->dz2_bf16, act = l->act;
+    float *adv = l->scratch, *dact = adv + M, *dcrit = dact + M * O;
     for (int64_t k = 0; k < K; k++) {
         const int64_t ja = 2 * k, jc = 2 * k + 1; /* local net indices */
-        ppo_loss_rows(mb + k * mb_agent_stride, M, out + ja * M * O, out + jc * M * O, c, dact,
-                      dcrit, stats + 3 * k, O);
+        ppo_loss_rows(mb + k * mb_agent_stride, M, out + ja * M * O, out + jc * M * O, c, adv,
+                      dact, dcrit, l->stats + 3 * k, O);
         const int64_t nets[2] = {ja, jc};
         const float *douts[2] = {dact, dcrit};
         for (int t = 0; t < 2; t++) {
             const int64_t jl = nets[t], p = 2 * a0 + jl;
             const int64_t zoff = jl * M * H;
-            void *dz = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
+            void *dzn = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
             head_bwd_net(M, H, O, h2 + zoff, douts[t], n->W3 + p * H * O, act, g->W3 + p * H * O,
-                         g->b3 + p * O, dz, dz2_bf16, g->b2 + p * H);
+                         g->b3 + p * O, dzn, dz2_bf16, g->b2 + p * H, w3t, g3t, gb, dz);
         }
     }
 }
 
-void ppo_loss_bwd(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
-                  const float *mb, int64_t mb_agent_stride, const float *h2, const float *out,
-                  const ppo_coef_t *c, int act, void *dz2, int dz2_bf16, float *stats) {
-    if (STANDARD(n))
-        ppo_loss_bwd_body(n, g, a0, K, M, mb, mb_agent_stride, h2, out, c, act, dz2, dz2_bf16, stats, 64, 2);
-    else
-        ppo_loss_bwd_body(n, g, a0, K, M, mb, mb_agent_stride, h2, out, c, act, dz2, dz2_bf16, stats, n->H2, n->O);
+void ppo_loss_bwd(const loss_t *l, const ppo_coef_t *c) {
+    SIZE_DISPATCH(l->net, l->scratch + LOSS_ROWS_FLOATS(l->M, l->net->O), HEAD_BWD_ARRAYS,
+                  ppo_loss_bwd_body, l, c);
 }
 
 /* DQN TD loss of one agent's batch and its gradient with respect to the Q-values.
- * rows: row m at rows + m * 11: obs(4), next_obs(4), action, reward, terminated; q (M, O) online
+ * rows: row m at rows + m * DQN_ROW (columns: see dqn_column in common.h); q (M, O) online
  * Q-values, t (M, O) target Q-values of next_obs. Writes dout (M, O), stats[0..1]: TD loss,
  * mean Q of the taken actions. */
 INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const float *t,
                           float gamma, float *dout, float *stats, const int64_t O) {
     double l_sum = 0.0, q_sum = 0.0;
     for (int64_t m = 0; m < M; m++) {
-        const float *r = rows + m * 11;
+        const float *r = rows + m * DQN_ROW;
         const float *tm = t + m * O, *qm = q + m * O;
         float tmax = tm[0];
         for (int64_t o = 1; o < O; o++) tmax = tm[o] > tmax ? tm[o] : tmax;
-        const float target = r[9] + gamma * tmax * (1.0f - r[10]);
-        const int64_t a = r[8] > 0.5f ? 1 : 0;
+        const float target = r[DQN_REWARD] + gamma * tmax * (1.0f - r[DQN_TERMINATED]);
+        const int64_t a = r[DQN_ACTION] > 0.5f ? 1 : 0;
         const float err = qm[a] - target;
         l_sum += (double)err * err;
         q_sum += qm[a];
@@ -598,30 +625,32 @@ INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const fl
     stats[1] = (float)(q_sum / M);
 }
 
-/* DQN TD loss of agents a0..a0+K-1 (net a) and its backward pass to the hidden layer.
- * batch: agent k's rows at batch + k * stride (see dqn_loss_rows); out, tout (K, M, O). */
-INLINE void dqn_loss_bwd_body(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
-                  const float *batch, int64_t batch_agent_stride, float gamma, const float *h2,
-                  const float *out, const float *tout, int act, void *dz2, int dz2_bf16, float *stats,
-    const int64_t H, const int64_t O) {
-    float dout[M * O];
+/* DQN TD loss of the agents of l (net a; see loss_t in common.h and dqn_loss_rows) and its
+ * backward pass to the hidden layer; tout (K, M, O): the target nets' outputs on the next
+ * observations. Scratch as in ppo_loss_bwd_body. */
+INLINE void dqn_loss_bwd_body(const loss_t *l, const float *tout, float gamma, float *w3t,
+                              float *g3t, float *gb, float *dz, const int64_t I, const int64_t H1,
+                              const int64_t H, const int64_t O) {
+    (void)I, (void)H1;
+    const mlp_t *n = l->net, *g = l->grad;
+    const int64_t a0 = l->a0, K = l->K, M = l->M, batch_agent_stride = l->agent_stride;
+    const float *batch = l->rows, *h2 = l->h2, *out = l->out;
+    void *dz2 = l->dz2;
+    const int dz2_bf16 = l->dz2_bf16, act = l->act;
+    float *dout = l->scratch;
     for (int64_t k = 0; k < K; k++) {
         dqn_loss_rows(batch + k * batch_agent_stride, M, out + k * M * O, tout + k * M * O, gamma,
-                      dout, stats + 2 * k, O);
+                      dout, l->stats + 2 * k, O);
         const int64_t p = a0 + k, zoff = k * M * H;
-        void *dz = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
+        void *dzn = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
         head_bwd_net(M, H, O, h2 + zoff, dout, n->W3 + p * H * O, act, g->W3 + p * H * O,
-                     g->b3 + p * O, dz, dz2_bf16, g->b2 + p * H);
+                     g->b3 + p * O, dzn, dz2_bf16, g->b2 + p * H, w3t, g3t, gb, dz);
     }
 }
 
-void dqn_loss_bwd(const mlp_t *n, const mlp_t *g, int64_t a0, int64_t K, int64_t M,
-                  const float *batch, int64_t batch_agent_stride, float gamma, const float *h2,
-                  const float *out, const float *tout, int act, void *dz2, int dz2_bf16, float *stats) {
-    if (STANDARD(n))
-        dqn_loss_bwd_body(n, g, a0, K, M, batch, batch_agent_stride, gamma, h2, out, tout, act, dz2, dz2_bf16, stats, 64, 2);
-    else
-        dqn_loss_bwd_body(n, g, a0, K, M, batch, batch_agent_stride, gamma, h2, out, tout, act, dz2, dz2_bf16, stats, n->H2, n->O);
+void dqn_loss_bwd(const loss_t *l, const float *target_out, float gamma) {
+    SIZE_DISPATCH(l->net, l->scratch + LOSS_ROWS_FLOATS(l->M, l->net->O), HEAD_BWD_ARRAYS,
+                  dqn_loss_bwd_body, l, target_out, gamma);
 }
 
 #if defined(__AVX512F__)
@@ -661,15 +690,20 @@ static void hidden1_bwd_std(int64_t M, const float *xb, int64_t x_row_stride, co
 }
 #endif
 
-/* Backward through the input layer: dz1 = dh1 * act'(h1), gb1 = sum_m dz1, gW1 = x^T dz1, for
- * nets p = net0 + j, j < nets (input addressing as in hidden1_fwd). dh1 (nets, M, H1). */
-INLINE void hidden1_bwd_body(const mlp_t *n, const mlp_t *g, int64_t nets, int64_t net0, int64_t nets_per_in,
-                 int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride,
-                 const float *h1, const void *dh1, int dh1_bf16, int act,
-    const int64_t I, const int64_t H) {
-    float gw[I * H], gb[H], dz[H];
+/* Backward through the input layer of the nets of ng: dz1 = dh1 * act'(h1), gb1 = sum_m dz1,
+ * gW1 = x^T dz1 into g. h1, dh1 (nets, M, H1). Scratch: gW1 (I, H1), gb1 and one row of dz1. */
+INLINE void hidden1_bwd_body(const nets_t *ng, const mlp_t *g, const float *h1, const void *dh1,
+                             int dh1_bf16, float *restrict gw, float *restrict gb,
+                             float *restrict dz, const int64_t I, const int64_t H,
+                             const int64_t H2, const int64_t O) {
+    (void)H2, (void)O;
+    const int64_t nets = ng->nets, net0 = ng->net0, net_step = ng->net_step;
+    const int64_t nets_per_in = ng->nets_per_in, M = ng->M;
+    const int64_t x_block_stride = ng->x_block_stride, x_row_stride = ng->x_row_stride;
+    const float *x = ng->x;
+    const int act = ng->act;
     for (int64_t j = 0; j < nets; j++) {
-        const int64_t p = net0 + j;
+        const int64_t p = net0 + j * net_step;
         const float *xb = x + (j / nets_per_in) * x_block_stride;
 #if defined(__AVX512F__)
         if (I == 4 && H == 64) {
@@ -705,29 +739,21 @@ INLINE void hidden1_bwd_body(const mlp_t *n, const mlp_t *g, int64_t nets, int64
     }
 }
 
-void hidden1_bwd(const mlp_t *n, const mlp_t *g, int64_t nets, int64_t net0, int64_t nets_per_in,
-                 int64_t M, const float *x, int64_t x_block_stride, int64_t x_row_stride,
-                 const float *h1, const void *dh1, int dh1_bf16, int act) {
-    if (STANDARD(n))
-        hidden1_bwd_body(n, g, nets, net0, nets_per_in, M, x, x_block_stride, x_row_stride, h1, dh1, dh1_bf16, act, 4, 64);
-    else
-        hidden1_bwd_body(n, g, nets, net0, nets_per_in, M, x, x_block_stride, x_row_stride, h1, dh1, dh1_bf16, act, n->I, n->H1);
+void hidden1_bwd(const nets_t *g, const mlp_t *grad, const float *h1, const void *dh1,
+                 int dh1_bf16) {
+    SIZE_DISPATCH(g->net, g->scratch, HIDDEN1_BWD_ARRAYS, hidden1_bwd_body, g, grad, h1, dh1,
+                  dh1_bf16);
 }
 
 /* ---------------------------------------------------------------------------------------------
- * Per-agent gradient clipping and Adam for agents a0..a0+K-1, each owning nets_per_agent
- * consecutive nets. gW2 (K * nets_per_agent, H1, H2), fp32 or bf16, is the hidden-layer weight
- * gradient from torch; it is copied into g first (NULL: it is there already). torch semantics: clip_grad_norm_ per agent
- * (coef = max_norm / (norm + 1e-6), at most 1; no clipping when max_norm <= 0), then Adam
- * (lerp first moment, denom = sqrt(v) / sqrt(1 - b2^t) + eps; the clipped gradient is not
- * written back). Afterwards the copies of W2 that are not NULL are refreshed: bf16 W2b (n, H1, H2)
- * and its transpose W2tb (n, H2, H1), the fp32 transpose W2t, and the AMX (VNNI) operands W2v and
- * W2tv (see write_shadows). norms (K) receives the pre-clip norms. */
-typedef struct {
-    float max_norm, lr, beta1, beta2, eps;
-    int64_t step;
-} adam_t;
-
+ * Per-agent gradient clipping and Adam for agents a0..a0+K-1 of t (see trainer_t in common.h),
+ * each owning nets_per_agent consecutive nets. gW2 (K * nets_per_agent, H1, H2), fp32 or bf16,
+ * is the hidden-layer weight gradient from torch; it is copied into t->G first (NULL: it is
+ * there already). torch semantics: clip_grad_norm_ per agent (coef = max_norm / (norm + 1e-6),
+ * at most 1; no clipping when max_norm <= 0), then Adam (lerp first moment, denom =
+ * sqrt(v) / sqrt(1 - b2^t) + eps; the clipped gradient is not written back). Afterwards the
+ * copies of W2 that t keeps are refreshed (see write_shadows). norms (K) receives the pre-clip
+ * norms. */
 static float seg_sq(const float *p, int64_t len) { return dot(p, p, len); }
 
 static void adam_seg(float *p, float *gr, float *m, float *v, int64_t len, float coef,
@@ -746,20 +772,22 @@ static void adam_seg(float *p, float *gr, float *m, float *v, int64_t len, float
 /* VNNI layout of a (K, N) bf16 matrix for AMX: element (k, n) at (k / 2) * 2N + 2n + k % 2. */
 static inline int64_t vnni(int64_t k, int64_t n, int64_t N) { return (k >> 1) * 2 * N + 2 * n + (k & 1); }
 
-/* Each copy in its own loop nest, written in order (scattered writes are slow): row-major bf16,
- * transposed bf16 and fp32, and the two VNNI operands, built from bf16 rows (W2b-style) pairs. */
-INLINE void write_shadows_body(const float *W, int64_t base, uint16_t *W2b, uint16_t *W2tb,
-                               float *W2t, uint16_t *W2v, uint16_t *W2tv, const int64_t H1,
+/* Each copy in its own loop nest, written in order (scattered writes are slow): row-major bf16
+ * W2b first, then from it the transposed bf16 and the two VNNI operands (which is why those need
+ * W2b: without it only the fp32 transpose is written), and the fp32 transpose from W. */
+INLINE void write_shadows_body(const float *restrict W, int64_t base, uint16_t *restrict W2b,
+                               uint16_t *restrict W2tb, float *restrict W2t,
+                               uint16_t *restrict W2v, uint16_t *restrict W2tv, const int64_t H1,
                                const int64_t H2) {
-    uint16_t wb[H1 * H2];
-    f2bf_row(W, wb, H1 * H2);
-    if (W2b) memcpy(W2b + base, wb, sizeof wb);
-    if (W2tb)
-        for (int64_t o = 0; o < H2; o++)
-            for (int64_t i = 0; i < H1; i++) W2tb[base + o * H1 + i] = wb[i * H2 + o];
     if (W2t)
         for (int64_t o = 0; o < H2; o++)
             for (int64_t i = 0; i < H1; i++) W2t[base + o * H1 + i] = W[i * H2 + o];
+    if (!W2b) return;
+    f2bf_row(W, W2b + base, H1 * H2);
+    const uint16_t *wb = W2b + base;
+    if (W2tb)
+        for (int64_t o = 0; o < H2; o++)
+            for (int64_t i = 0; i < H1; i++) W2tb[base + o * H1 + i] = wb[i * H2 + o];
     if (W2v) /* (H1, H2) operand: rows 2r and 2r + 1 interleaved */
         for (int64_t r = 0; r < H1 / 2; r++) {
             uint16_t *out = W2v + base + r * 2 * H2;
@@ -779,18 +807,20 @@ INLINE void write_shadows_body(const float *W, int64_t base, uint16_t *W2b, uint
         }
 }
 
-static void write_shadows(const float *W, int64_t p, int64_t H1, int64_t H2, uint16_t *W2b,
-                          uint16_t *W2tb, float *W2t, uint16_t *W2v, uint16_t *W2tv) {
-    if (H1 == 64 && H2 == 64)
-        write_shadows_body(W, p * 4096, W2b, W2tb, W2t, W2v, W2tv, 64, 64);
+/* The W2 copies that t keeps, of net p, from its fp32 weights. */
+static void write_shadows(const trainer_t *t, int64_t p) {
+    const int64_t H1 = t->P->H1, H2 = t->P->H2;
+    const float *W = t->P->W2 + p * H1 * H2;
+    if (H1 == STD_H1 && H2 == STD_H2)
+        write_shadows_body(W, p * STD_H1 * STD_H2, t->W2b, t->W2tb, t->W2t, t->W2v, t->W2tv, STD_H1,
+                           STD_H2);
     else
-        write_shadows_body(W, p * H1 * H2, W2b, W2tb, W2t, W2v, W2tv, H1, H2);
+        write_shadows_body(W, p * H1 * H2, t->W2b, t->W2tb, t->W2t, t->W2v, t->W2tv, H1, H2);
 }
 
-void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m2, int64_t a0,
-               int64_t K, int64_t nets_per_agent, const void *gW2, int gW2_bf16, const adam_t *h,
-               uint16_t *W2b, uint16_t *W2tb, float *W2t, uint16_t *W2v, uint16_t *W2tv,
-               float *norms) {
+void clip_adam(const trainer_t *t, const adam_t *h, int64_t a0, int64_t K,
+               int64_t nets_per_agent, const void *gW2, int gW2_bf16, float *norms) {
+    const mlp_t *prm = t->P, *g = t->G, *m1 = t->M1, *m2 = t->M2;
     const int64_t I = prm->I, H1 = prm->H1, H2 = prm->H2, O = prm->O;
     const int64_t sizes[6] = {I * H1, H1, H1 * H2, H2, H2 * O, O};
     const float b1 = h->beta1, b2 = h->beta2;
@@ -798,8 +828,8 @@ void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m
     const float step_size = h->lr / bc1, bc2_sqrt = sqrtf(bc2);
     for (int64_t k = 0; k < K; k++) {
         double sq = 0.0;
-        for (int64_t t = 0; t < nets_per_agent; t++) {
-            const int64_t jl = k * nets_per_agent + t, p = (a0 + k) * nets_per_agent + t;
+        for (int64_t j = 0; j < nets_per_agent; j++) {
+            const int64_t jl = k * nets_per_agent + j, p = (a0 + k) * nets_per_agent + j;
             float *dst = g->W2 + p * H1 * H2;
             if (gW2) /* NULL: already in g */
                 for (int64_t i = 0; i < H1 * H2; i++) dst[i] = load(gW2, jl * H1 * H2 + i, gW2_bf16);
@@ -813,8 +843,8 @@ void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m
             coef = h->max_norm / (norm + 1e-6f);
             if (coef > 1.0f) coef = 1.0f;
         }
-        for (int64_t t = 0; t < nets_per_agent; t++) {
-            const int64_t p = (a0 + k) * nets_per_agent + t;
+        for (int64_t j = 0; j < nets_per_agent; j++) {
+            const int64_t p = (a0 + k) * nets_per_agent + j;
             float *ps[6] = {prm->W1, prm->b1, prm->W2, prm->b2, prm->W3, prm->b3};
             float *gs[6] = {g->W1, g->b1, g->W2, g->b2, g->W3, g->b3};
             float *ms[6] = {m1->W1, m1->b1, m1->W2, m1->b2, m1->W3, m1->b3};
@@ -824,16 +854,46 @@ void clip_adam(const mlp_t *prm, const mlp_t *g, const mlp_t *m1, const mlp_t *m
                 adam_seg(ps[s] + off, gs[s] + off, ms[s] + off, vs[s] + off, sizes[s], coef,
                          1.0f - b1, b2, 1.0f - b2, step_size, bc2_sqrt, h->eps);
             }
-            write_shadows(prm->W2 + p * H1 * H2, p, H1, H2, W2b, W2tb, W2t, W2v, W2tv);
+            write_shadows(t, p);
         }
     }
 }
 
-/* Refresh the W2 shadows (see clip_adam) of nets net0..net0+nets-1 from the fp32 weights. */
-void refresh_shadows(const mlp_t *prm, int64_t net0, int64_t nets, uint16_t *W2b, uint16_t *W2tb,
-                     float *W2t, uint16_t *W2v, uint16_t *W2tv) {
-    for (int64_t p = net0; p < net0 + nets; p++)
-        write_shadows(prm->W2 + p * prm->H1 * prm->H2, p, prm->H1, prm->H2, W2b, W2tb, W2t, W2v, W2tv);
+/* Refresh the W2 copies that t keeps (see clip_adam) of nets net0..net0+nets-1 from the fp32
+ * weights (only t->P is read). */
+void refresh_shadows(const trainer_t *t, int64_t net0, int64_t nets) {
+    for (int64_t p = net0; p < net0 + nets; p++) write_shadows(t, p);
+}
+
+/* Scratch floats that any kernel call on nets of n's sizes with M rows per net needs (the
+ * scratch of nets_t, loss_t and rollout_t): the loss rows' scratch, then the largest loop
+ * nest's (see SIZE_DISPATCH). */
+int64_t kernel_scratch_floats(const mlp_t *n, int64_t M) {
+    const int64_t I = n->I, H1 = n->H1, H2 = n->H2, O = n->O;
+    const int64_t sizes[4] = {0 HEAD_FWD_ARRAYS(FLOATS_, I, H1, H2, O),
+                              0 MLP_FWD_ARRAYS(FLOATS_, I, H1, H2, O),
+                              0 HEAD_BWD_ARRAYS(FLOATS_, I, H1, H2, O),
+                              0 HIDDEN1_BWD_ARRAYS(FLOATS_, I, H1, H2, O)};
+    int64_t ws = 0;
+    for (int i = 0; i < 4; i++) ws = sizes[i] > ws ? sizes[i] : ws;
+    return LOSS_ROWS_FLOATS(M, O) + ws;
+}
+
+int kernels_build_features(void) {
+    int f = 0;
+#if defined(__AVX512F__)
+    f |= BUILD_AVX512F;
+#endif
+#if defined(__AVX512BF16__)
+    f |= BUILD_AVX512BF16;
+#endif
+#if defined(__AMX_TILE__) && defined(__AMX_BF16__)
+    f |= BUILD_AMX;
+#endif
+#if defined(__SANITIZE_ADDRESS__)
+    f |= BUILD_ASAN;
+#endif
+    return f;
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -867,14 +927,20 @@ typedef struct {
     uint8_t rows[16];
 } tile_config_t;
 
+/* Palette 1, tiles 0-7 of 16 rows x 64 bytes. A constant object, not one filled in on the stack:
+ * GCC 12's _tile_loadconfig tells the compiler that it reads only the first 8 bytes of the
+ * config, so the stores filling in the rest of a local one can be dropped as dead (seen: a #GP
+ * in ldtilecfg once amx_begin was inlined differently). */
+static const tile_config_t TILES = {
+    .palette = 1,
+    .colsb = {64, 64, 64, 64, 64, 64, 64, 64},
+    .rows = {16, 16, 16, 16, 16, 16, 16, 16},
+};
+
 /* 0 when the tiles are configured; -1 (and nothing done) where AMX is not permitted */
 static int amx_begin(void) {
     if (!amx_enable()) return -1;
-    tile_config_t c;
-    memset(&c, 0, sizeof c);
-    c.palette = 1;
-    for (int i = 0; i < 8; i++) { c.colsb[i] = 64; c.rows[i] = 16; }
-    _tile_loadconfig(&c);
+    _tile_loadconfig(&TILES);
     return 0;
 }
 
@@ -903,125 +969,156 @@ typedef struct {
                                           and dz2 in VNNI layout */
 } amx_ws_t;
 
-/* workspace of one net inside a float buffer: 322 * M floats (see amx_workspace_floats) */
+/* workspace of one net inside a float buffer: AMX_SLOT_FLOATS(M) floats (see common.h) */
 static amx_ws_t amx_slot(float *base, int64_t M) {
     amx_ws_t w;
     w.h1 = base;
-    w.h2 = w.h1 + M * 64;
-    w.dh1 = w.h2 + M * 64;
-    w.out = w.dh1 + M * 64;
-    uint16_t *u = (uint16_t *)(w.out + M * 2);
+    w.h2 = w.h1 + M * STD_H1;
+    w.dh1 = w.h2 + M * STD_H2;
+    w.out = w.dh1 + M * STD_H1;
+    uint16_t *u = (uint16_t *)(w.out + M * STD_O);
     w.h1b = u;
-    w.h1t = u + M * 64;
-    w.dz2b = u + 2 * M * 64;
-    w.dz2v = u + 3 * M * 64;
+    w.h1t = u + M * STD_H1;
+    w.dz2b = u + 2 * M * STD_H1;
+    w.dz2v = u + 3 * M * STD_H1;
     return w;
 }
 
-int64_t amx_workspace_floats(int64_t M) { return 2 * (3 * M * 64 + 2 * M + 2 * M * 64) + 64; }
+/* the two slots, then the loss rows' scratch (common.h) */
+int64_t amx_workspace_floats(int64_t M) {
+    return 2 * AMX_SLOT_FLOATS(M) + LOSS_ROWS_FLOATS(M, STD_O);
+}
+
+/* The pieces of an AMX step's workspace ws for M rows: a slot per net, the loss rows' scratch. */
+typedef struct {
+    amx_ws_t net[2];
+    float *adv, *dact, *dcrit; /* (M), (M, 2), (M, 2); DQN's dout is dact */
+} amx_parts_t;
+
+static amx_parts_t amx_parts(float *ws, int64_t M) {
+    amx_parts_t w;
+    w.net[0] = amx_slot(ws, M);
+    w.net[1] = amx_slot(ws + AMX_SLOT_FLOATS(M), M);
+    w.adv = ws + 2 * AMX_SLOT_FLOATS(M);
+    w.dact = w.adv + M;
+    w.dcrit = w.dact + M * STD_O;
+    return w;
+}
+
+/* net p alone, on rows x (row stride xrs), as the loop nests above take it */
+static nets_t amx_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
+                      int act) {
+    const nets_t g = {.net = P, .nets = 1, .net0 = p, .net_step = 1, .nets_per_in = 1, .M = M,
+                      .x = x, .x_block_stride = 0, .x_row_stride = xrs, .act = act,
+                      .scratch = NULL};
+    return g;
+}
 
 /* forward of net p on rows x (row stride xrs): h1 (+ bf16 copies), z2 by AMX, h2, out */
 static void amx_fwd_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
                         int act, const uint16_t *W2v, amx_ws_t *w, int keep) {
-    hidden1_fwd_body(P, 1, p, 1, 1, M, x, 0, xrs, act, w->h1, w->h1b, 4, 64);
+    const nets_t g = amx_net(P, p, x, xrs, M, act);
+    HEAD_FWD_ARRAYS(LOCAL_ARRAY_, STD_I, STD_H1, STD_H2, STD_O)
+    hidden1_fwd_body(&g, w->h1, w->h1b, STD_I, STD_H1, STD_H2, STD_O);
     if (keep) /* transpose in blocks of 16 rows: each output row gets 32 contiguous bytes */
         for (int64_t m0 = 0; m0 < M; m0 += 16)
-            for (int64_t o = 0; o < 64; o++)
-                for (int64_t j = 0; j < 16; j++) w->h1t[o * M + m0 + j] = w->h1b[(m0 + j) * 64 + o];
-    amx_mm64(w->h1b, 128, W2v + p * 4096, M, 64, w->h2);
-    head_fwd_body(P, 1, p, 1, M, w->h2, 0, act, keep ? w->h2 : NULL, w->out, 64, 2);
+            for (int64_t o = 0; o < STD_H1; o++)
+                for (int64_t j = 0; j < 16; j++)
+                    w->h1t[o * M + m0 + j] = w->h1b[(m0 + j) * STD_H1 + o];
+    amx_mm64(w->h1b, 2 * STD_H1, W2v + p * STD_H1 * STD_H2, M, STD_H1, w->h2);
+    head_fwd_body(&g, w->h2, 0, keep ? w->h2 : NULL, w->out,
+                  HEAD_FWD_ARRAYS(ARG_, STD_I, STD_H1, STD_H2, STD_O) STD_I, STD_H1, STD_H2, STD_O);
 }
 
 /* backward of net p from dout (M, 2) = d loss / d out: every gradient of the net into G */
 static void amx_bwd_net(const mlp_t *P, const mlp_t *G, int64_t p, const float *x, int64_t xrs,
                         int64_t M, int act, const float *dout, const uint16_t *W2tv, amx_ws_t *w) {
-    head_bwd_net(M, 64, 2, w->h2, dout, P->W3 + p * 128, act, G->W3 + p * 128, G->b3 + p * 2,
-                 w->dz2b, 1, G->b2 + p * 64);
+    const int64_t H = STD_H2, O = STD_O, HH = STD_H1 * STD_H2;
+    float w3t[STD_O * STD_H2], g3t[STD_O * STD_H2], gb2[STD_H2], dz[STD_H2];
+    float gw1[STD_I * STD_H1], gb1[STD_H1], dz1[STD_H1];
+    head_bwd_net(M, H, O, w->h2, dout, P->W3 + p * H * O, act, G->W3 + p * H * O, G->b3 + p * O,
+                 w->dz2b, 1, G->b2 + p * H, w3t, g3t, gb2, dz);
     for (int64_t r = 0; r < M / 2; r++) { /* rows 2r and 2r + 1 interleaved */
-        const uint16_t *a = w->dz2b + 2 * r * 64, *b = a + 64;
-        uint16_t *out = w->dz2v + r * 128;
-        for (int64_t o = 0; o < 64; o++) {
+        const uint16_t *a = w->dz2b + 2 * r * H, *b = a + H;
+        uint16_t *out = w->dz2v + r * 2 * H;
+        for (int64_t o = 0; o < H; o++) {
             out[2 * o] = a[o];
             out[2 * o + 1] = b[o];
         }
     }
-    amx_mm64(w->dz2b, 128, W2tv + p * 4096, M, 64, w->dh1);      /* dh1 = dz2 W2^T */
-    amx_mm64(w->h1t, M * 2, w->dz2v, 64, M, G->W2 + p * 4096);    /* gW2 = h1^T dz2 */
-    hidden1_bwd_body(P, G, 1, p, 1, M, x, 0, xrs, w->h1, w->dh1, 0, act, 4, 64);
+    amx_mm64(w->dz2b, 2 * H, W2tv + p * HH, M, H, w->dh1);     /* dh1 = dz2 W2^T */
+    amx_mm64(w->h1t, M * 2, w->dz2v, STD_H1, M, G->W2 + p * HH); /* gW2 = h1^T dz2 */
+    const nets_t g = amx_net(P, p, x, xrs, M, act);
+    hidden1_bwd_body(&g, G, w->h1, w->dh1, 0, gw1, gb1, dz1, STD_I, STD_H1, STD_H2, STD_O);
 }
 
-/* One PPO minibatch step of agent a (nets 2a, 2a + 1): forward, loss, backward, clipping and
- * Adam. rows: its minibatch (M rows of 9, see ppo_loss_rows). */
-static void ppo_agent_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
-                          int64_t a, int64_t M, const float *rows, const ppo_coef_t *c,
-                          const adam_t *h, uint16_t *W2b, uint16_t *W2v, uint16_t *W2tv,
-                          amx_ws_t *w, float *dact, float *dcrit, float *stats, float *norm) {
+/* One PPO minibatch step of agent a (nets 2a, 2a + 1) of t: forward, loss, backward, clipping
+ * and Adam. rows: its minibatch (M rows of PPO_ROW, see ppo_loss_rows). */
+static void ppo_agent_amx(const trainer_t *t, int64_t a, int64_t M, const float *rows,
+                          const ppo_coef_t *c, const adam_t *h, amx_parts_t *w, float *stats,
+                          float *norm) {
     const int64_t pa = 2 * a;
-    amx_fwd_net(P, pa, rows, 9, M, ACT_TANH, W2v, &w[0], 1);
-    amx_fwd_net(P, pa + 1, rows, 9, M, ACT_TANH, W2v, &w[1], 1);
-    ppo_loss_rows(rows, M, w[0].out, w[1].out, c, dact, dcrit, stats, 2);
-    amx_bwd_net(P, G, pa, rows, 9, M, ACT_TANH, dact, W2tv, &w[0]);
-    amx_bwd_net(P, G, pa + 1, rows, 9, M, ACT_TANH, dcrit, W2tv, &w[1]);
-    clip_adam(P, G, M1, M2, a, 1, 2, NULL, 0, h, W2b, NULL, NULL, W2v, W2tv, norm);
+    const uint16_t *W2v = t->W2v, *W2tv = t->W2tv;
+    amx_fwd_net(t->P, pa, rows, PPO_ROW, M, ACT_TANH, W2v, &w->net[0], 1);
+    amx_fwd_net(t->P, pa + 1, rows, PPO_ROW, M, ACT_TANH, W2v, &w->net[1], 1);
+    ppo_loss_rows(rows, M, w->net[0].out, w->net[1].out, c, w->adv, w->dact, w->dcrit, stats,
+                  STD_O);
+    amx_bwd_net(t->P, t->G, pa, rows, PPO_ROW, M, ACT_TANH, w->dact, W2tv, &w->net[0]);
+    amx_bwd_net(t->P, t->G, pa + 1, rows, PPO_ROW, M, ACT_TANH, w->dcrit, W2tv, &w->net[1]);
+    clip_adam(t, h, a, 1, 2, NULL, 0, norm);
 }
 
-/* PPO minibatch step of agents a0..a0+K-1 (see ppo_loss_bwd, clip_adam), agent by agent.
- * mb: agent k's rows at mb + k * mb_stride. W2b, W2v, W2tv: shadows refreshed by Adam. */
-int ppo_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
-                         int64_t a0, int64_t K, int64_t M, const float *mb, int64_t mb_stride,
-                         const ppo_coef_t *c, const adam_t *h, uint16_t *W2b, uint16_t *W2v,
-                         uint16_t *W2tv, float *ws, float *stats, float *norms) {
-    float dact[M * 2], dcrit[M * 2];
-    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+/* PPO minibatch step of the agents of b (see amx_batch_t, ppo_loss_bwd, clip_adam), agent by
+ * agent. t: the trainer, whose W2b, W2v, W2tv Adam refreshes (its W2tb, W2t must be NULL).
+ * stats (K, 3), norms (K). */
+int ppo_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
+                        const adam_t *h) {
+    amx_parts_t w = amx_parts(b->ws, b->M);
     if (amx_begin()) return -1;
-    for (int64_t k = 0; k < K; k++)
-        ppo_agent_amx(P, G, M1, M2, a0 + k, M, mb + k * mb_stride, c, h, W2b, W2v, W2tv, w, dact,
-                      dcrit, stats + 3 * k, norms + k);
+    for (int64_t k = 0; k < b->K; k++)
+        ppo_agent_amx(t, b->a0 + k, b->M, b->rows + k * b->agent_stride, c, h, &w,
+                      b->stats + 3 * k, b->norms + k);
     _tile_release();
     return 0;
 }
 
-/* A whole PPO update phase of agents a0..a0+K-1: agent k runs its n_mb minibatches (rows
- * [i * M, (i + 1) * M) of data + k * agent_stride, Adam steps h->step + i) before agent k + 1
+/* A whole PPO update phase of the agents of b: agent k runs its n_mb minibatches (rows
+ * [i * M, (i + 1) * M) of b->rows + k * agent_stride, Adam steps h->step + i) before agent k + 1
  * starts, so its parameters and Adam moments stay in cache for all of them (agents are
  * independent, so the order changes nothing else). stats (K, n_mb, 3), norms (K, n_mb). */
-int ppo_update_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
-                    int64_t a0, int64_t K, int64_t M, int64_t n_mb, const float *data,
-                    int64_t agent_stride, const ppo_coef_t *c, const adam_t *h, uint16_t *W2b,
-                    uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats, float *norms) {
-    float dact[M * 2], dcrit[M * 2];
-    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
+                   const adam_t *h) {
+    const int64_t M = b->M;
+    amx_parts_t w = amx_parts(b->ws, M);
     if (amx_begin()) return -1;
-    for (int64_t k = 0; k < K; k++)
+    for (int64_t k = 0; k < b->K; k++)
         for (int64_t i = 0; i < n_mb; i++) {
             adam_t hi = *h;
             hi.step = h->step + i;
-            ppo_agent_amx(P, G, M1, M2, a0 + k, M, data + k * agent_stride + i * M * 9, c, &hi,
-                          W2b, W2v, W2tv, w, dact, dcrit, stats + (k * n_mb + i) * 3,
-                          norms + k * n_mb + i);
+            ppo_agent_amx(t, b->a0 + k, M, b->rows + k * b->agent_stride + i * M * PPO_ROW, c,
+                          &hi, &w, b->stats + (k * n_mb + i) * 3, b->norms + k * n_mb + i);
         }
     _tile_release();
     return 0;
 }
 
-/* DQN step of agents a0..a0+K-1 (see dqn_loss_bwd): the target network T (its VNNI W2 in TW2v)
- * on the next observations, then as ppo_agents_step_amx. */
-int dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const mlp_t *M2,
-                         const mlp_t *T, const uint16_t *TW2v, int64_t a0, int64_t K, int64_t M,
-                         const float *batch, int64_t stride, float gamma, const adam_t *h,
-                         uint16_t *W2b, uint16_t *W2v, uint16_t *W2tv, float *ws, float *stats,
-                         float *norms) {
-    float dout[M * 2];
-    amx_ws_t w[2] = {amx_slot(ws, M), amx_slot(ws + 322 * M + 32, M)};
+/* DQN step of the agents of b (see dqn_loss_bwd): the target networks target->P (their VNNI W2
+ * in target->W2v) on the next observations, then as ppo_agents_step_amx. stats (K, 2). */
+int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
+                        float gamma, const adam_t *h) {
+    const int64_t M = b->M;
+    amx_parts_t w = amx_parts(b->ws, M);
     if (amx_begin()) return -1;
-    for (int64_t k = 0; k < K; k++) {
-        const float *rows = batch + k * stride;
-        const int64_t p = a0 + k;
-        amx_fwd_net(T, p, rows + 4, 11, M, ACT_RELU, TW2v, &w[1], 0);
-        amx_fwd_net(P, p, rows, 11, M, ACT_RELU, W2v, &w[0], 1);
-        dqn_loss_rows(rows, M, w[0].out, w[1].out, gamma, dout, stats + 2 * k, 2);
-        amx_bwd_net(P, G, p, rows, 11, M, ACT_RELU, dout, W2tv, &w[0]);
-        clip_adam(P, G, M1, M2, p, 1, 1, NULL, 0, h, W2b, NULL, NULL, W2v, W2tv, norms + k);
+    for (int64_t k = 0; k < b->K; k++) {
+        const float *rows = b->rows + k * b->agent_stride;
+        const int64_t p = b->a0 + k;
+        amx_fwd_net(target->P, p, rows + DQN_NEXT_OBS, DQN_ROW, M, ACT_RELU, target->W2v,
+                    &w.net[1], 0);
+        amx_fwd_net(t->P, p, rows + DQN_OBS, DQN_ROW, M, ACT_RELU, t->W2v, &w.net[0], 1);
+        dqn_loss_rows(rows, M, w.net[0].out, w.net[1].out, gamma, w.dact, b->stats + 2 * k,
+                      STD_O);
+        amx_bwd_net(t->P, t->G, p, rows, DQN_ROW, M, ACT_RELU, w.dact, t->W2tv, &w.net[0]);
+        clip_adam(t, h, p, 1, 1, NULL, 0, b->norms + k);
     }
     _tile_release();
     return 0;
@@ -1029,4 +1126,19 @@ int dqn_agents_step_amx(const mlp_t *P, const mlp_t *G, const mlp_t *M1, const m
 #else
 int amx_enable(void) { return 0; }
 int64_t amx_workspace_floats(int64_t M) { (void)M; return 0; }
+int ppo_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
+                        const adam_t *h) {
+    (void)t, (void)b, (void)c, (void)h;
+    return -1;
+}
+int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
+                   const adam_t *h) {
+    (void)t, (void)b, (void)n_mb, (void)c, (void)h;
+    return -1;
+}
+int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
+                        float gamma, const adam_t *h) {
+    (void)t, (void)b, (void)target, (void)gamma, (void)h;
+    return -1;
+}
 #endif

@@ -1,5 +1,7 @@
 #include <stdint.h>
 
+#include "common.h"
+
 /* Random numbers: bit-exact twins of symreward.rl.rng (see there). */
 static inline uint64_t mix32(uint64_t x) {
     x ^= x >> 16;

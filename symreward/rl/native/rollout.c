@@ -6,38 +6,34 @@
 /* Rollouts: `steps` environment steps of K agents x E CartPoles in one call (policy forward,
  * action, env step; cartpole_step is in env.c). kind 0 = PPO: the actor is net 2k, action 1 iff
  * u < logit1 - logit0 (u = logit of a uniform), logits (steps, K, E, O) are kept. kind 1 = DQN:
- * Q-network k, action = rand_a if u < eps[t] else argmax (ties -> 0). obs (K*E, 4) is the
- * current observation (updated); state, elapsed (the env's, updated in place) and params
- * (K*E, 7) as in cartpole_step. Per step t the outputs xs (obs acted on), final_obs,
- * actions, terminated, truncated, episode_length are written at row t. */
-typedef struct {
-    double reset_low, reset_high, x_threshold, theta_threshold;
-    int64_t max_steps;
-} env_consts_t;
-
-void rollout(const mlp_t *n, int kind, int64_t K, int64_t E, int64_t steps, int act,
-             const uint16_t *W2b, int round_z2, float *obs, double *state, int64_t *elapsed,
-             const double *params, const env_consts_t *ec, const float *u, const uint8_t *rand_a,
-             const float *eps, const double *noise, float *xs, float *logits, uint8_t *actions,
-             float *final_obs, uint8_t *terminated, uint8_t *truncated, int64_t *lengths,
-             float *scratch /* (K*E, O) */) {
-    const int64_t B = K * E, O = n->O;
-    for (int64_t t = 0; t < steps; t++) {
-        memcpy(xs + t * B * 4, obs, sizeof(float) * B * 4);
-        float *out = kind == 0 ? logits + t * B * O : scratch;
-        mlp_fwd(n, K, 0, kind == 0 ? 2 : 1, 1, E, obs, E * 4, 4, act, W2b, round_z2, out);
-        uint8_t *a = actions + t * B;
-        const float *ut = u + t * B;
+ * Q-network k, action = rand_a if u < eps[t] else argmax (ties -> 0). obs (K*E, OBS_DIM) is the
+ * current observation (updated); state, elapsed (the env's, updated in place) and params as in
+ * cartpole_step. Per step t the outputs xs (obs acted on), final_obs, actions, terminated,
+ * truncated, lengths are written at row t (see rollout_t in common.h). */
+void rollout(const rollout_t *r) {
+    const int64_t K = r->agents, E = r->envs, B = K * E, O = r->net->O;
+    const nets_t policy = {.net = r->net, .nets = K, .net0 = 0, .net_step = r->kind == 0 ? 2 : 1,
+                           .nets_per_in = 1, .M = E, .x = r->obs, .x_block_stride = E * OBS_DIM,
+                           .x_row_stride = OBS_DIM, .act = r->act, .scratch = r->scratch};
+    for (int64_t t = 0; t < r->steps; t++) {
+        memcpy(r->xs + t * B * OBS_DIM, r->obs, sizeof(float) * B * OBS_DIM);
+        float *out = r->kind == 0 ? r->logits + t * B * O : r->qvalues;
+        mlp_fwd(&policy, r->W2b, r->round_z2, out);
+        uint8_t *a = r->actions + t * B;
+        const float *ut = r->u + t * B;
         for (int64_t b = 0; b < B; b++) {
             const float d = out[b * O + 1] - out[b * O + 0];
-            if (kind == 0)
+            if (r->kind == 0)
                 a[b] = ut[b] < d;
             else
-                a[b] = ut[b] < eps[t] ? rand_a[t * B + b] : (d > 0.0f);
+                a[b] = ut[b] < r->eps[t] ? r->rand_a[t * B + b] : (d > 0.0f);
         }
-        cartpole_step(B, state, elapsed, a, params, noise + t * B * 4, ec->reset_low,
-                      ec->reset_high, ec->max_steps, ec->x_threshold, ec->theta_threshold, state,
-                      elapsed, obs, final_obs + t * B * 4, terminated + t * B, truncated + t * B,
-                      lengths + t * B);
+        const cartpole_step_t step = {
+            .B = B, .state = r->state, .elapsed = r->elapsed, .push_right = a,
+            .params = r->params, .noise = r->noise + t * B * OBS_DIM, .new_state = r->state,
+            .new_elapsed = r->elapsed, .obs = r->obs, .final_obs = r->final_obs + t * B * OBS_DIM,
+            .terminated = r->terminated + t * B, .truncated = r->truncated + t * B,
+            .episode_length = r->lengths + t * B};
+        cartpole_step(&step, r->consts);
     }
 }

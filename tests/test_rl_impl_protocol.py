@@ -1,0 +1,169 @@
+"""The PPO and DQN implementations behind one protocol (issue 12, item 2).
+
+``make_ppo_impl`` / ``make_dqn_impl`` choose one implementation per path, once; the torch
+reference and the fused kernels, driven through the same protocol calls, must agree.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from symreward.envs.cartpole import BatchedCartPole
+from symreward.envs.params import CartPoleParams
+from symreward.rl import DQNConfig, PPOConfig
+from symreward.rl.dqn import build_q_net
+from symreward.rl.dqn_impl import AmxDQN, FusedDQN, TorchDQN, make_dqn_impl
+from symreward.rl.fused import RolloutBuffers
+from symreward.rl.native import kernels
+from symreward.rl.network import StackedMLP
+from symreward.rl.ppo import _rollout_randomness, build_ppo_net
+from symreward.rl.ppo_impl import AmxPPO, FusedPPO, TorchPPO, make_ppo_impl
+from symreward.rl.rng import AgentStreams
+
+SEEDS = [3, 11, 40]
+CPU = torch.device("cpu")
+needs_kernels = pytest.mark.skipif(kernels() is None, reason="fused kernels not built here")
+
+
+def _has_amx() -> bool:
+    lib = kernels()
+    return lib is not None and bool(lib.has_amx)
+
+
+def _ppo(cfg: PPOConfig, *, use_fused: bool, agent_group: int | None = 2):
+    net = build_ppo_net(SEEDS, cfg, device=CPU)
+    return net, make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=agent_group)
+
+
+def _dqn(cfg: DQNConfig, *, use_fused: bool, agent_group: int | None = 2):
+    qnet = build_q_net(SEEDS, cfg, device=CPU)
+    target = StackedMLP(len(SEEDS), qnet.sizes, activation="relu", device=CPU)
+    target.flat.copy_(qnet.flat)
+    return qnet, target, make_dqn_impl(qnet, target, cfg, use_fused=use_fused,
+                                       agent_group=agent_group)
+
+
+def test_torch_is_chosen_when_the_kernels_are_not_asked_for() -> None:
+    assert isinstance(_ppo(PPOConfig(), use_fused=False)[1], TorchPPO)
+    assert isinstance(_dqn(DQNConfig(), use_fused=False)[2], TorchDQN)
+
+
+@needs_kernels
+@pytest.mark.parametrize("precision, num_steps, amx", [("fp32", 128, False), ("bf16", 48, False),
+                                                       ("bf16", 128, True)])
+def test_one_implementation_per_path(precision: str, num_steps: int, amx: bool) -> None:
+    """fp32, or bf16 with minibatches that are no multiple of 32: the bmm kernels; bf16 with
+    the standard sizes on an AMX CPU: the AMX kernels."""
+    if amx and not _has_amx():
+        pytest.skip("no AMX on this CPU")
+    ppo = _ppo(PPOConfig(precision=precision, num_steps=num_steps), use_fused=True)[1]
+    assert type(ppo) is (AmxPPO if amx else FusedPPO)
+    dqn = _dqn(DQNConfig(precision=precision, batch_size=num_steps), use_fused=True)[2]
+    assert type(dqn) is (AmxDQN if amx else FusedDQN)
+
+
+def _ppo_rollout_inputs(cfg: PPOConfig):
+    K, E, T = len(SEEDS), cfg.num_envs, cfg.num_steps
+    streams = AgentStreams(SEEDS)
+    logit_u, noise = _rollout_randomness(streams, 1, T, K * E)
+    env = BatchedCartPole([CartPoleParams()] * (K * E))
+    start = streams.uniform("init_reset", 0, (E, 4), dtype=torch.float64).reshape(K * E, 4)
+    return env, env.reset_states(start).view(K, E, 4), logit_u, noise
+
+
+@needs_kernels
+def test_ppo_implementations_agree_through_the_protocol() -> None:
+    """Rollout, critic values and one update phase, each driven through ``PPOImpl``: the fused
+    fp32 kernels reproduce the torch reference (same actions, same values and weights up to
+    fp32 rounding), and every agent's update is the same whatever its group."""
+    cfg = PPOConfig(precision="fp32", num_steps=64)
+    K, E, T, N = len(SEEDS), cfg.num_envs, cfg.num_steps, cfg.batch_size
+    runs = []
+    for use_fused, group in ((False, 2), (True, 2), (True, None)):
+        net, impl = _ppo(cfg, use_fused=use_fused, agent_group=group)
+        env, obs, logit_u, noise = _ppo_rollout_inputs(cfg)
+        buf = RolloutBuffers(T, K, E, logits=True)
+        obs = impl.rollout(env, obs, logit_u=logit_u, noise=noise, out=buf)
+        values = impl.values(buf.xs.permute(1, 0, 2, 3).reshape(K, T * E, 4)).clone()
+        gen = torch.Generator().manual_seed(0)
+        data = torch.cat((buf.xs.permute(1, 0, 2, 3).reshape(K, N, 4),
+                          torch.randn(K, N, 5, generator=gen)), -1)
+        data[..., 4] = buf.actions.permute(1, 0, 2).reshape(K, N).float()
+        perm = torch.stack([torch.randperm(N, generator=gen) for _ in range(K * cfg.update_epochs)])
+        v_loss, ent = impl.update(data, perm.view(K, -1), lr=1e-3, first_step=1)
+        runs.append((buf.actions.clone(), obs.clone(), values, v_loss.clone(), ent.clone(),
+                     net.flat.clone()))
+    ref = runs[0]
+    for run in runs[1:]:
+        assert torch.equal(run[0], ref[0]) and torch.equal(run[1], ref[1])
+        for got, want in zip(run[2:], ref[2:]):
+            torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+    assert torch.equal(runs[1][5], runs[2][5])  # the bmm kernels: groups do not matter
+
+
+@needs_kernels
+def test_dqn_implementations_agree_and_sync_the_target() -> None:
+    """Epsilon-greedy rollout and TD updates through ``DQNImpl`` agree between torch and the
+    fused fp32 kernels; after ``sync_target`` the target networks act as the Q-networks do (the
+    fused target's bf16/transposed shadows are refreshed too)."""
+    cfg = DQNConfig(precision="fp32", batch_size=64, max_grad_norm=0.5)
+    K, E, T = len(SEEDS), cfg.num_envs, 40
+    gen = torch.Generator().manual_seed(1)
+    u = torch.rand(T, K, E, generator=gen)
+    rand_a = torch.rand(T, K, E, generator=gen) < 0.5
+    eps = torch.linspace(1.0, 0.0, T)
+    noise = torch.rand(T, K * E, 4, generator=gen, dtype=torch.float64)
+    replay = torch.randn(K, 200, 11, generator=gen)
+    replay[..., 8] = (replay[..., 8] > 0).float()
+    replay[..., 10] = (replay[..., 10] > 1).float()
+    rows = torch.randint(0, 200, (K, cfg.batch_size), generator=gen)
+    rows += torch.arange(K)[:, None] * 200  # flat indices into replay.view(K * 200, 11)
+    runs = []
+    for use_fused in (False, True):
+        qnet, target, impl = _dqn(cfg, use_fused=use_fused)
+        env = BatchedCartPole([CartPoleParams()] * (K * E))
+        obs = env.reset_states(torch.full((K * E, 4), 0.5, dtype=torch.float64)).view(K, E, 4)
+        buf = RolloutBuffers(T, K, E, logits=False)
+        impl.rollout(env, obs, u=u, rand_a=rand_a, eps=eps, noise=noise, out=buf, start=0)
+        td, q = torch.empty(2, K), torch.empty(2, K)
+        for step in (1, 2):
+            impl.update(replay, rows, step=step, td=td[step - 1], q=q[step - 1])
+        before = impl.greedy_rollout(BatchedCartPole([CartPoleParams()] * (2 * K)),
+                                     torch.full((K, 2, 4), 0.3, dtype=torch.float64))
+        impl.sync_target()
+        assert torch.equal(target.flat, qnet.flat)
+        probe = replay[:, :8, :4].clone()
+        if use_fused:  # the fused TD step reads the target through its own trainer
+            torch.testing.assert_close(impl.target.forward(probe, net0=0, nets=K),
+                                       impl.fused.forward(probe, net0=0, nets=K))
+        runs.append((buf.actions.clone(), td, q, qnet.flat.clone(), before[0]))
+    (a0, td0, q0, w0, g0), (a1, td1, q1, w1, g1) = runs
+    assert torch.equal(a0, a1)
+    torch.testing.assert_close(td1, td0, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(q1, q0, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(w1, w0, rtol=1e-4, atol=1e-5)
+    assert (g0 == g1).all()
+
+
+@needs_kernels
+@pytest.mark.parametrize("batch_size", [48, 64])
+def test_fused_dqn_sync_target_refreshes_the_bf16_shadows(batch_size: int) -> None:
+    """In bf16 the fused target networks run on bf16 copies of their weights: after TD updates
+    and ``sync_target`` the targets' forward pass equals the Q-networks' exactly (48 rows: the
+    bmm kernels; 64: AMX where the CPU has it)."""
+    cfg = DQNConfig(precision="bf16", batch_size=batch_size)
+    K = len(SEEDS)
+    qnet, target, impl = _dqn(cfg, use_fused=True)
+    assert isinstance(impl, FusedDQN)
+    gen = torch.Generator().manual_seed(2)
+    replay = torch.randn(K, 100, 11, generator=gen)
+    rows = torch.randint(0, 100, (K, batch_size), generator=gen) + torch.arange(K)[:, None] * 100
+    td, q = torch.empty(K), torch.empty(K)
+    impl.update(replay, rows, step=1, td=td, q=q)
+    probe = replay[:, :batch_size, :4].clone()
+    assert not torch.equal(impl.target.forward(probe, net0=0, nets=K).clone(),
+                           impl.fused.forward(probe, net0=0, nets=K).clone())
+    impl.sync_target()
+    assert torch.equal(impl.target.forward(probe, net0=0, nets=K).clone(),
+                       impl.fused.forward(probe, net0=0, nets=K).clone())
