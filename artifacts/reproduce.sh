@@ -18,6 +18,18 @@ c_thesis() {  # C again, with the thesis's published evolved function instead of
   symreward experiment run C --db "$DIR/c_thesis.db" --final-seeds 10 --final-steps 500000 \
     --expr "mul(theta, sub(sub(theta, omega), omega))" --resume
 }
+measurements() {  # today's code: B at scale 0.1 and C with all three metrics and the constant
+  # controls (artifacts/bc_metrics), then V at its default size (artifacts/v)
+  symreward experiment run B --db "$DIR/bcm.db" --scale 0.1 --final-seeds 10 --final-steps 500000 --resume
+  symreward experiment run C --db "$DIR/bcm.db" --final-seeds 10 --final-steps 500000 --resume
+  symreward experiment run V --db "$DIR/v.db" --resume
+  for s in bcm:bc_metrics v:v; do
+    mkdir -p "$OUT/${s#*:}"
+    symreward analyze "$DIR/${s%%:*}.db" --stats --latex "$OUT/${s#*:}/tables" \
+      --figures "$OUT/${s#*:}/figures" --json > "$OUT/${s#*:}/summary.json"
+  done
+  python artifacts/measurements_table.py > "$OUT/measurements.txt"
+}
 a() {
   for name in A1 A2 A3 A4; do
     symreward experiment run "$name" --db "$DIR/a.db" --scale 0.01 --set training.phases=16 --resume
@@ -27,6 +39,7 @@ case "${1:-all}" in
   bc) bc ;;
   a) a ;;
   c_thesis) c_thesis ;;
+  measurements) measurements ;;
   analyze) ;;
   all) bc & (a; c_thesis) & wait ;;
 esac
