@@ -162,3 +162,15 @@ def test_the_build_has_what_its_flags_ask_for(lib: ctypes.CDLL) -> None:
     assert bool(features & abi.BUILD_AVX512F) == ("__AVX512F__" in macros)
     assert bool(features & abi.BUILD_AMX) == ("__AMX_TILE__" in macros and "__AMX_BF16__" in macros)
     assert bool(features & abi.BUILD_ASAN) == ("__SANITIZE_ADDRESS__" in macros)
+
+
+def test_extra_build_flags_are_checked_and_get_a_library_of_their_own(monkeypatch) -> None:
+    cc = build._compiler()
+    monkeypatch.setenv(build.EXTRA_FLAGS_VAR, "-fsanitize=address,undefined  -mno-avx512f")
+    assert build.extra_flags() == ("-fsanitize=address,undefined", "-mno-avx512f")
+    assert build._cache_key(cc, build.extra_flags()) != build._cache_key(cc, ())
+    for bad in ("-o /tmp/elsewhere.so", "-fPIC /tmp/evil.c", "-L/tmp -lhack",
+                "-Wl,/tmp/evil.o", "-fplugin=/tmp/evil.so", "-DX='unclosed"):
+        monkeypatch.setenv(build.EXTRA_FLAGS_VAR, bad)
+        with pytest.raises(RuntimeError, match=build.EXTRA_FLAGS_VAR):
+            build.extra_flags()

@@ -211,8 +211,8 @@ class Kernels:
                 _check(t, torch.bfloat16)
         if W2t is not None:
             _check(W2t, torch.float32)
-        return abi.Trainer(params.address, *(None if b is None else b.address for b in (grad, m, v)),
-                           _p(W2b), _p(W2tb), _p(W2t), _p(W2v), _p(W2tv))
+        others = (None if b is None else b.address for b in (grad, m, v))
+        return abi.Trainer(params.address, *others, _p(W2b), _p(W2tb), _p(W2t), _p(W2v), _p(W2tv))
 
     def clip_adam(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers, *,
                   a0: int, agents: int, nets_per_agent: int, gW2: Tensor, hyper: abi.Adam,

@@ -15,7 +15,8 @@
              uint16_t *: "ptr", const uint16_t *: "ptr", void *: "ptr", const void *: "ptr",       \
              const char *: "ptr", const mlp_t *: "ptr", const env_consts_t *: "ptr",              \
              default: "unknown")
-#define FIELD(T, f) {#T, #f, KIND(((T *)0)->f), (int64_t)offsetof(T, f), (int64_t)sizeof(((T *)0)->f)}
+#define FIELD(T, f)                                                                                \
+    {#T, #f, KIND(((T *)0)->f), (int64_t)offsetof(T, f), (int64_t)sizeof(((T *)0)->f)}
 #define WHOLE(T) {#T, "", "struct", 0, (int64_t)sizeof(T)}
 
 static const abi_field_t FIELDS[] = {

@@ -65,6 +65,7 @@ OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mprefer-vector-width=512", "-mamx-tile
 # of the cache key, so such a build never stands in for the normal one.
 EXTRA_FLAGS_VAR = "SYMREWARD_NATIVE_CFLAGS"
 _EXTRA_FLAG_PREFIXES = ("-f", "-m", "-O", "-g", "-D", "-U", "-W")
+_EXTRA_FLAG_REFUSED = ("-Wl,", "-Wa,", "-Wp,", "-fplugin")  # other tools' options, plugins
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -118,11 +119,15 @@ def _run(cmd: list[str], cc: str) -> None:
 def extra_flags() -> tuple[str, ...]:
     """The compiler options in ``$SYMREWARD_NATIVE_CFLAGS`` (split as a shell would); raises
     RuntimeError for a word that is not an option of the kinds allowed there."""
-    flags = tuple(shlex.split(os.environ.get(EXTRA_FLAGS_VAR, "")))
+    try:
+        flags = tuple(shlex.split(os.environ.get(EXTRA_FLAGS_VAR, "")))
+    except ValueError as exc:  # an unclosed quote
+        raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {exc}") from None
     for flag in flags:
-        if not flag.startswith(_EXTRA_FLAG_PREFIXES):
+        if not flag.startswith(_EXTRA_FLAG_PREFIXES) or flag.startswith(_EXTRA_FLAG_REFUSED):
             raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {flag!r} is not allowed (only compiler "
-                               f"options starting with {', '.join(_EXTRA_FLAG_PREFIXES)})")
+                               f"options starting with {', '.join(_EXTRA_FLAG_PREFIXES)}; not "
+                               f"{', '.join(_EXTRA_FLAG_REFUSED)})")
     return flags
 
 

@@ -31,8 +31,10 @@
 #define RB 4 /* mlp_fwd_body's rows per block */
 #define NO_ARRAYS(X, I, H1, H2, O)
 #define HEAD_FWD_ARRAYS(X, I, H1, H2, O) X(w3t, (O) * (H2)) X(hrow, (H2))
-#define MLP_FWD_ARRAYS(X, I, H1, H2, O) X(h1, RB * (H1)) X(z, RB * (H2)) X(w, (H2)) X(w3t, (O) * (H2))
-#define HEAD_BWD_ARRAYS(X, I, H1, H2, O) X(w3t, (O) * (H2)) X(g3t, (O) * (H2)) X(gb, (H2)) X(dz, (H2))
+#define MLP_FWD_ARRAYS(X, I, H1, H2, O)                                                            \
+    X(h1, RB * (H1)) X(z, RB * (H2)) X(w, (H2)) X(w3t, (O) * (H2))
+#define HEAD_BWD_ARRAYS(X, I, H1, H2, O)                                                           \
+    X(w3t, (O) * (H2)) X(g3t, (O) * (H2)) X(gb, (H2)) X(dz, (H2))
 #define HIDDEN1_BWD_ARRAYS(X, I, H1, H2, O) X(gw, (I) * (H1)) X(gb, (H1)) X(dz, (H1))
 
 #define LOCAL_ARRAY_(name, floats) float name##_[floats];
