@@ -1,61 +1,72 @@
 #!/usr/bin/env bash
 # The exact commands that produced artifacts/ (run from the repository root with the venv active).
-# Three stores, so that the chains can run side by side, one per core:
-#   bc.db: B with its searches at scale 0.1 (population 50 x 15 generations, 1 run per search)
-#          and final trainings of 10 seeds x 500k steps; then C on all 8 envs, 10 seeds x 500k.
-#   c_thesis.db: C with the thesis's published function mul(theta, sub(sub(theta, omega), omega)).
-#   a.db:  A1-A4 at scale 0.01 (populations 4-5, the thesis's generations and 10 runs) with a
-#          16-phase (8,192-step) fitness training instead of 50 phases.
+# Usage: artifacts/reproduce.sh [b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|analyze|all]
+# Stores go to $DIR (default /tmp/symreward-repro), never into the repository; every stage
+# takes --resume, so a killed stage continues where it stopped, across sessions.
+# Wall times: the 2-core development machine, each chain pinned to one core (taskset -c N) while
+# the other core ran another chain; B's PPO half used both cores (training.backend=processes).
 set -euo pipefail
 DIR=${DIR:-/tmp/symreward-repro}
 OUT=${OUT:-artifacts}
 mkdir -p "$DIR"
-bc() {
-  symreward experiment run B --db "$DIR/bc.db" --scale 0.1 --final-seeds 10 --final-steps 500000 --resume
-  symreward experiment run C --db "$DIR/bc.db" --final-seeds 10 --final-steps 500000 --resume
+EVOLVED="abs(mul(abs(neg(mul(-0.231, omega))), mul(-0.087, -0.57)))"  # B/ppo/search-evolve's best (b_ppo)
+THESIS="mul(theta, sub(sub(theta, omega), omega))"                     # the thesis's published function
+
+export_store() {  # export_store STORE OUTDIR: tables, figures and summary.json of one store
+  mkdir -p "$OUT/$2"
+  symreward analyze "$DIR/$1.db" --stats --latex "$OUT/$2/tables" --figures "$OUT/$2/figures" \
+    --json > "$OUT/$2/summary.json"
 }
-c_thesis() {  # C again, with the thesis's published evolved function instead of B's best
-  symreward experiment run C --db "$DIR/c_thesis.db" --final-seeds 10 --final-steps 500000 \
-    --expr "mul(theta, sub(sub(theta, omega), omega))" --resume
+b_ppo() {  # B, PPO half, at the thesis's scale: each search 20 runs x 500 x 15 (thesis preset,
+  # reuse within a run); the six arms 20 seeds (42-61) x 500k. Evolution 45 min, random search
+  # 76 min, the arms 4 min (both cores, with other jobs on them).
+  symreward experiment run B --algo ppo --db "$DIR/b.db" --set training.backend=processes --resume
 }
-measurements() {  # today's code: B at scale 0.1 and C with all three metrics and the constant
-  # controls (artifacts/bc_metrics), then V at its default size (artifacts/v)
+b_dqn() {  # B, DQN half: searches at --scale 0.05 (20 runs x 25 x 15 each; scale 1 would take
+  # about 8 h here), final trainings at full size (20 seeds x 500k). One core.
+  symreward experiment run B --algo dqn --db "$DIR/b_dqn.db" --scale 0.05 --final-seeds 20 \
+    --final-steps 500000 --resume
+}
+c_evolved() {  # C with B's best evolved PPO function: 8 envs x 3 arms x 20 seeds x 500k. 8.2 min, one core.
+  symreward experiment run C --db "$DIR/c_evolved.db" --expr "$EVOLVED" --resume
+}
+c_thesis() {  # C with the thesis's function, the same design. 8.7 min, one core.
+  symreward experiment run C --db "$DIR/c_thesis.db" --expr "$THESIS" --resume
+}
+a() {  # A1-A4 at --scale 0.03 (10 runs per configuration, equal budgets within each experiment);
+  # two stores so that the two halves can run side by side, one per core
+  for name in A1 A2; do symreward experiment run "$name" --db "$DIR/a12.db" --scale 0.03 --resume; done
+  for name in A3 A4; do symreward experiment run "$name" --db "$DIR/a34.db" --scale 0.03 --resume; done
+}
+d_ppo() {  # D's PPO cells at scale 1: per env an evolution and a random search (10 runs x 100 x 10),
+  # eight arms x 20 seeds x 1M steps
+  symreward experiment run D --algo ppo --db "$DIR/d_ppo.db" --resume
+}
+d_dqn() {  # D's DQN cells at --scale 0.05 (10 runs x 5 x 10 per search), final trainings at the
+  # Zoo's budgets on 20 seeds (one store per env, so each keeps its own budget)
+  symreward experiment run D --algo dqn --env MountainCar-v0 --db "$DIR/d_dqn_mc.db" --scale 0.05 \
+    --final-seeds 20 --final-steps 120000 --resume
+  symreward experiment run D --algo dqn --env Acrobot-v1 --db "$DIR/d_dqn_ac.db" --scale 0.05 \
+    --final-seeds 20 --final-steps 100000 --resume
+}
+measurements() {  # the Measurements section: B at scale 0.1 and C with all three metrics and the
+  # constant controls (artifacts/bc_metrics), then V at its default size (artifacts/v)
   symreward experiment run B --db "$DIR/bcm.db" --scale 0.1 --final-seeds 10 --final-steps 500000 --resume
   symreward experiment run C --db "$DIR/bcm.db" --final-seeds 10 --final-steps 500000 --resume
   symreward experiment run V --db "$DIR/v.db" --resume
-  for s in bcm:bc_metrics v:v; do
-    mkdir -p "$OUT/${s#*:}"
-    symreward analyze "$DIR/${s%%:*}.db" --stats --latex "$OUT/${s#*:}/tables" \
-      --figures "$OUT/${s#*:}/figures" --json > "$OUT/${s#*:}/summary.json"
-  done
+  export_store bcm bc_metrics
+  export_store v v
   python artifacts/measurements_table.py > "$OUT/measurements.txt"
 }
-b_full() {  # B at the thesis's scale (issue 15): PPO half. Searches 20 runs x 500 x 15 each, thesis
-  # preset, reuse within a run; final trainings 20 seeds (42-61) x 500k. Wall time on the shared
-  # 2-core machine (load 2.5-8 from other jobs): evolution 45 min, random search 76 min, the six
-  # arms 4 min. Store outside the repository; `--resume` continues it across sessions.
-  symreward experiment run B --algo ppo --db "$DIR/b.db" --set training.backend=processes --resume
-  mkdir -p "$OUT/b_ppo"
-  symreward analyze "$DIR/b.db" --stats --latex "$OUT/b_ppo/tables" --figures "$OUT/b_ppo/figures" \
-    --json > "$OUT/b_ppo/summary.json"
-}
-a() {
-  for name in A1 A2 A3 A4; do
-    symreward experiment run "$name" --db "$DIR/a.db" --scale 0.01 --set training.phases=16 --resume
+analyze() {
+  for s in b:b_ppo b_dqn:b_dqn c_evolved:c_evolved c_thesis:c_thesis a12:a12 a34:a34 d_ppo:d_ppo \
+           d_dqn_mc:d_dqn_mc d_dqn_ac:d_dqn_ac; do
+    export_store "${s%%:*}" "${s#*:}"
   done
+  python artifacts/results_table.py > "$OUT/results.txt"
 }
 case "${1:-all}" in
-  bc) bc ;;
-  b_full) b_full ;;
-  a) a ;;
-  c_thesis) c_thesis ;;
-  measurements) measurements ;;
-  analyze) ;;
-  all) bc & (a; c_thesis) & wait ;;
+  b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|analyze) "$1" ;;
+  all) (b_ppo; b_dqn; c_evolved; c_thesis) & (a; d_ppo; d_dqn) & wait; analyze ;;
+  *) echo "unknown stage: $1" >&2; exit 2 ;;
 esac
-if [ "${1:-all}" = analyze ] || [ "${1:-all}" = all ]; then
-  for s in bc a c_thesis; do
-    mkdir -p "$OUT/$s"
-    symreward analyze "$DIR/$s.db" --stats --latex "$OUT/$s/tables" --figures "$OUT/$s/figures" --json > "$OUT/$s/summary.json"
-  done
-fi
