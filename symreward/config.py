@@ -265,9 +265,18 @@ class RunConfig:
     Zoo's settings for MountainCar and Acrobot, empty for CartPole) and its domain box right
     after the defaults, and ``env_spec`` records its spec. Every later layer beats it: a preset
     (``--preset``), ``--quick``, the file, the shortcuts and ``--set``, in that order
-    (:func:`load_config`), so a preset that names a key the env's layer sets overrides it."""
+    (:func:`load_config`), so a preset that names a key the env's layer sets overrides it.
+
+    ``env_variables`` names the observation columns of an adapted gymnasium environment (not a
+    built-in one) in the expression language, in order; ``()`` keeps ``o0 .. o{N-1}``. The
+    renamed spec is what :func:`symreward.envs.env_spec` returns for that env in this process
+    (:func:`symreward.envs.spec.register_stored_spec`), so one process uses one naming of an
+    environment."""
 
     env: str = field(default="CartPole", metadata=rule("nonempty"))
+    env_variables: tuple[str, ...] = field(default=(), metadata=rule(
+        "", "an adapted gymnasium env's variable names, one per observation column; "
+        "[] = o0 .. oN"))
     runs: int = field(default=1, metadata=rule(">=1"))
     seed_base: int = field(default=42, metadata=rule(
         ">=0", f"run i uses seed seed_base + i; seed_base + runs - 1 <= {MAX_SEED} (2**32 - 1)",
@@ -470,22 +479,76 @@ def _check_box(cfg: RunConfig, variables: tuple[str, ...], name: str) -> None:
                               f" for {name}, got {list(box)}")
 
 
+def _named_spec(cfg: RunConfig, spec: Any) -> Any:
+    """``spec`` with ``cfg.env_variables`` as its variables (a renamed copy); ``spec`` itself
+    where none are given.
+
+    Raises:
+        ConfigError: names for a built-in env, a bad count or name, or another naming of the
+            env in use in this process.
+    """
+    from symreward.envs.adapter import default_variables, with_variables
+    from symreward.envs.spec import ENV_SPECS
+
+    names = cfg.env_variables
+    builtin = ENV_SPECS.get(spec.name) is spec
+    if builtin:
+        if names:
+            raise ConfigError("env_variables", f"names the variables of an adapted gymnasium "
+                              f"environment only; {spec.name} is built in, with the variables "
+                              f"{', '.join(spec.variables)}: set [] (or use env = "
+                              f"\"gym:{spec.gym_id}\")")
+        return spec
+    if not names:
+        if spec.variables != default_variables(spec.obs_dim):
+            raise ConfigError("env_variables", f"env {spec.name} is in use in this process "
+                              f"with the variables {list(spec.variables)}; set them here too")
+        return spec
+    try:
+        return with_variables(spec, names)
+    except ValueError as exc:
+        raise ConfigError("env_variables", str(exc)) from None
+
+
+def _register_named(spec: Any) -> None:
+    """Make the renamed ``spec`` what every reader of its env's spec gets in this process
+    (:func:`symreward.envs.spec.register_stored_spec`): the parser's variables, the probe
+    box, the canonical keys and the fingerprints all resolve the spec by its name."""
+    from symreward.envs.spec import register_stored_spec
+
+    try:
+        register_stored_spec(spec)
+    except ValueError as exc:
+        raise ConfigError("env_variables", str(exc)) from None
+
+
+def _check_stored_names(cfg: RunConfig) -> None:
+    """A stored config's ``env_variables`` (where given) are its record's variables."""
+    if cfg.env_variables and cfg.env_variables != cfg.env_spec.variables:
+        raise ConfigError("env_variables", f"{list(cfg.env_variables)} differ from the "
+                          f"variables its env_spec records ({list(cfg.env_spec.variables)})")
+
+
 def _with_env_record(cfg: RunConfig, given: bool, *, stored: bool = False) -> RunConfig:
-    """``cfg`` with ``env_spec`` derived from ``env`` (checked where the data gave one). A
-    stored config of an environment that is not built in keeps its own record, checked only
-    against itself (it must have one)."""
+    """``cfg`` with ``env_spec`` derived from ``env`` and ``env_variables`` (checked where the
+    data gave one). A stored config of an environment that is not built in keeps its own
+    record, checked only against itself (it must have one)."""
     spec = _spec_of(cfg.env, stored=stored)
     if spec is None:
         if not given:
             raise ConfigError("env_spec", f"a stored config of env {cfg.env!r} (not a built-in "
                               "environment) must record its spec")
+        _check_stored_names(cfg)
         _check_box(cfg, cfg.env_spec.variables, cfg.env)
         return cfg
+    base, spec = spec, _named_spec(cfg, spec)
     record = _build(EnvRecord, spec.record(), "env_spec.")
     if given and cfg.env_spec != record:
         raise ConfigError("env_spec", f"records the spec of env {cfg.env!r} and must equal it "
                           f"({spec.record()}); it is not a setting")
     _check_box(cfg, spec.variables, spec.name)
+    if spec is not base:
+        _register_named(spec)
     return dataclasses.replace(cfg, env_spec=record)
 
 
@@ -566,6 +629,7 @@ LEGACY_VALUES: Mapping[str, Any] = {
     "training.ppo.weight_decay": 0.0,
     "training.ppo.lr_schedule": "cleanrl",
     "training.dqn.weight_decay": 0.0,
+    "env_variables": [],  # o0 .. oN, the only naming before it was a key
     # every store before environments were data is CartPole's
     **{f"env_spec.{k}": list(v) if isinstance(v, tuple) else v
        for k, v in dataclasses.asdict(EnvRecord()).items()},

@@ -12,7 +12,8 @@ itself on import works from the command line (``--env mypkg.envs:MyEnv-v0``).
 
 Spec, from the environment:
 
-* variables ``o0 .. o{N-1}``, in observation order (N = the observation's length);
+* variables ``o0 .. o{N-1}``, in observation order (N = the observation's length), or the
+  run config's ``env_variables`` (:func:`with_variables`, a renamed copy of the cached spec);
 * the variable box (the fitness's domain box and the canonical-key probe box):
   ``observation_space.low / high`` where finite (and at most :data:`MAX_BOUND` in magnitude);
   for the other columns the 1% and 99% quantiles of the observations of a random-policy rollout
@@ -40,7 +41,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
+import keyword
 import math
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,7 +52,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["GymEnvParams", "BatchedGymEnv", "gym_spec", "registered_id", "GYM_PREFIX", "SUPPORTED",
-           "DEFAULT_EPISODE_LIMIT", "NO_THRESHOLD", "PROBE_STEPS", "MAX_BOUND", "episode_seeds"]
+           "DEFAULT_EPISODE_LIMIT", "NO_THRESHOLD", "PROBE_STEPS", "MAX_BOUND", "episode_seeds",
+           "default_variables", "with_variables", "CONSTANT_SPELLINGS"]
 
 GYM_PREFIX = "gym:"
 SUPPORTED = "a 1-D Box observation and a Discrete action space"
@@ -60,6 +64,9 @@ _SEED_SCALE = 4294967296.0  # 2**32
 #: the success threshold of an environment gymnasium gives none: the largest float (finite,
 #: as the stored config needs; no return reaches it, so such an env is never "solved")
 NO_THRESHOLD = sys.float_info.max
+#: names a variable may not take: they read as constants in formulas (and in printed trees)
+CONSTANT_SPELLINGS = ("e", "pi", "inf", "nan")
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")  # the expression parser's name token
 
 
 @dataclass(frozen=True)
@@ -232,7 +239,7 @@ def gym_spec(gym_id: str) -> Any:
     threshold = (NO_THRESHOLD if entry.reward_threshold is None
                  else float(entry.reward_threshold))
     worst = min(returns) if returns else mean_step * limit
-    names = tuple(f"o{i}" for i in range(len(obs_low)))
+    names = default_variables(len(obs_low))
     return EnvSpec(
         name=GYM_PREFIX + gym_id, gym_id=gym_id, variables=names,
         obs_low=obs_low, obs_high=obs_high, probe_low=obs_low, probe_high=obs_high,
@@ -242,6 +249,50 @@ def gym_spec(gym_id: str) -> Any:
         env_class="symreward.envs.adapter:BatchedGymEnv", env_rewards=True,
         params_args={"gym_id": gym_id}, gymnasium_version=gym.__version__,
     )
+
+
+def default_variables(n: int) -> tuple[str, ...]:
+    """The variables of an adapted environment with ``n`` observation columns: ``o0 .. o{n-1}``."""
+    return tuple(f"o{i}" for i in range(n))
+
+
+def _name_problem(name: object, taken: set[str]) -> str | None:
+    """Why ``name`` cannot be a variable of the expression language, or None."""
+    from symreward.expr.pset import ACTION_NAME, ERC_NAME
+    from symreward.expr.primitives import PRIMITIVES
+
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or keyword.iskeyword(name):
+        return "is not a name of the expression language ([A-Za-z_][A-Za-z0-9_]*, no keyword)"
+    if name in PRIMITIVES or name in (ERC_NAME, ACTION_NAME):
+        return "is the name of a function or terminal of the expression language"
+    if name in CONSTANT_SPELLINGS:
+        return "reads as a constant"
+    if name in taken:
+        return "is given twice"
+    return None
+
+
+def with_variables(spec: Any, names: Sequence[str]) -> Any:
+    """``spec`` (an adapted environment's :class:`~symreward.envs.spec.EnvSpec`) with its
+    variables renamed to ``names`` (one per observation column, in order); everything else,
+    the box included, is the spec's own. ``spec`` itself (e.g. :func:`gym_spec`'s cached one) is
+    left as it is.
+
+    Raises:
+        ValueError: a count other than ``spec.obs_dim`` (naming both), or a name that is not a
+            valid, distinct variable name (naming it).
+    """
+    names = tuple(names)
+    if len(names) != spec.obs_dim:
+        raise ValueError(f"{spec.name} has {spec.obs_dim} observation columns, got "
+                         f"{len(names)} variable names {list(names)}")
+    taken: set[str] = set()
+    for name in names:
+        problem = _name_problem(name, taken)
+        if problem:
+            raise ValueError(f"variable name {name!r} {problem}")
+        taken.add(name)
+    return spec if names == spec.variables else dataclasses.replace(spec, variables=names)
 
 
 class BatchedGymEnv:

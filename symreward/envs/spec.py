@@ -23,7 +23,8 @@ has always used, and its canonical-key probe box stays :data:`symreward.canonica
 
 Any other gymnasium id with a 1-D Box observation and a Discrete action space (and ``gym:<id>``
 for any id, the built-in ones included) has a spec built from the environment by
-:func:`symreward.envs.adapter.gym_spec` (variables ``o0 .. o{N-1}``; named ``gym:<id>``), which
+:func:`symreward.envs.adapter.gym_spec` (variables ``o0 .. o{N-1}``, or a run config's
+``env_variables``; named ``gym:<id>``), which
 :func:`env_spec` returns; such specs are not in :data:`ENV_SPECS`.
 """
 
@@ -365,7 +366,8 @@ def env_spec(name: str) -> EnvSpec:
     """The spec of an environment name: ``MountainCar-v0`` / ``MountainCar``, ``Acrobot-v1`` /
     ``Acrobot`` (case-insensitive, optional ``symreward/`` prefix), or any CartPole spelling
     :func:`symreward.envs.resolve_env` accepts (variants included); else the data-only spec a
-    stored run registered under that name (:func:`register_stored_spec`); else any id registered
+    stored run (or a config's ``env_variables``) registered under that name or its id
+    (:func:`register_stored_spec`); else any id registered
     with gymnasium, or ``gym:<id>`` (also for the built-in ids), through the generic adapter
     (:func:`symreward.envs.adapter.gym_spec`, imports gymnasium).
 
@@ -384,8 +386,8 @@ def env_spec(name: str) -> EnvSpec:
         text = name.strip()
         gym_id = (text.removeprefix(GYM_PREFIX) if text.startswith(GYM_PREFIX)
                   else registered_id(text))
-        if gym_id is not None:
-            return gym_spec(gym_id)
+        if gym_id is not None:  # a registered spec of its name (renamed variables) first
+            return _STORED.get(GYM_PREFIX + gym_id) or gym_spec(gym_id)
     raise ValueError(unknown_env_message(name))
 
 

@@ -133,16 +133,19 @@ def _set_name(env: str) -> str:
 def gp_pset(division: str = "signed", env: Any = None) -> gp.PrimitiveSet:
     """The cached set the GP evolves with under ``search.division = division`` for ``env``
     (None / CartPole, ``signed``: :func:`default_pset`). Do not modify it."""
-    return _gp_pset(division, env_name(env))
+    name = env_name(env)
+    return _gp_pset(division, name, env_variables(name))
 
 
+# Keyed by the variables too: an adapted env's names can come from the config
+# (``env_variables``), so one spec name does not always mean one set of variables.
 @functools.lru_cache(maxsize=None)
-def _gp_pset(division: str, env: str) -> gp.PrimitiveSet:
+def _gp_pset(division: str, env: str, variables: tuple[str, ...]) -> gp.PrimitiveSet:
     if division == ANY_DIVISION:
         raise ValueError("the reading set (both divisions) is not a GP set")
     if env == "CartPole":
         return default_pset() if division == "signed" else make_pset(CARTPOLE_VARIABLES, division=division)
-    return make_pset(env_variables(env), division=division, set_name=_set_name(env))
+    return make_pset(variables, division=division, set_name=_set_name(env))
 
 
 def reading_pset(with_action: bool = False, env: Any = None) -> gp.PrimitiveSet:
@@ -154,15 +157,16 @@ def reading_pset(with_action: bool = False, env: Any = None) -> gp.PrimitiveSet:
     constants' ephemeral class, which DEAP makes per set): parsed trees are made of the same
     nodes as generated ones.
     """
-    return _reading_pset(bool(with_action), env_name(env))
+    name = env_name(env)
+    return _reading_pset(bool(with_action), name, env_variables(name))
 
 
 @functools.lru_cache(maxsize=None)
-def _reading_pset(with_action: bool, env: str) -> gp.PrimitiveSet:
+def _reading_pset(with_action: bool, env: str, variables: tuple[str, ...]) -> gp.PrimitiveSet:
     if env == "CartPole":
         base = make_pset(CARTPOLE_VARIABLES, with_action=True) if with_action else default_pset()
     else:
-        base = (make_pset(env_variables(env), with_action=True, set_name=_set_name(env))
+        base = (make_pset(variables, with_action=True, set_name=_set_name(env))
                 if with_action else gp_pset("signed", env))
     pset = copy.deepcopy(base, {id(node): node for node in base.mapping.values()})
     for name in primitive_names(ANY_DIVISION):
