@@ -9,10 +9,9 @@ their workers (:mod:`symreward.backends.worker`), configured from the same spec
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from symreward.search.evaluation import TrainJob
+from symreward.backends.jobs import TrainJob, rl_config_of, shaping_clip_of
 
 __all__ = ["TrainingEvaluator"]
 
@@ -68,11 +67,10 @@ class TrainingEvaluator:
     @classmethod
     def from_config(cls, cfg: Any) -> TrainingEvaluator:
         """Build from a :class:`symreward.config.RunConfig` (imports torch via symreward.rl):
-        :func:`~symreward.search.evaluation.rl_config_of` (schedule),
-        :func:`~symreward.search.evaluation.shaping_clip_of` (range) and
+        :func:`~symreward.backends.jobs.rl_config_of` (schedule),
+        :func:`~symreward.backends.jobs.shaping_clip_of` (range) and
         ``training.shaping_mode``."""
         from symreward.envs import resolve_env
-        from symreward.search.evaluation import rl_config_of, shaping_clip_of
 
         t = cfg.training
         _, params = resolve_env(cfg.env)

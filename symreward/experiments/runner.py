@@ -64,7 +64,7 @@ refused before anything runs, in one line naming the first group that differs.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -72,36 +72,13 @@ from symreward.experiments.definitions import (POTENTIAL_SUFFIX, Experiment, Exp
                                                final_seed_list)
 from symreward.experiments.plan import (SearchStage, approach_cells, cell_prefix,
                                         check_seed_blocks, search_overrides, search_stages)
+from symreward.experiments.setup import (Arm, ExperimentContext, Setup, arm_config, loader,
+                                         rl_config, search, search_config, seed_range)
+from symreward.experiments.validity import planned_validity_groups, run_validity
 
 __all__ = ["run_experiment", "planned_groups", "ExperimentContext"]
 
-Echo = Callable[[str], None]
-
-
-@dataclasses.dataclass(frozen=True)
-class ExperimentContext:
-    """How an experiment runs; nothing here changes its results.
-
-    ``make_evaluator(cfg)`` builds the search's evaluator for a :class:`symreward.config.RunConfig`
-    (default: the backend its ``training.backend`` names, e.g. ``--set training.backend=processes``). ``train(algo, agents, config)`` trains
-    final agents (default :func:`symreward.rl.train_population`). ``overrides``: extra ``--set``
-    items applied to every search config. ``expr``: C's function (default: B's best).
-    ``algos``: run only these algorithms of B and D (None: all); the others' stages are left
-    for a later ``--resume``, and every stage keeps the seeds of the whole design. ``envs``:
-    the same for D's environments.
-    """
-
-    db: Path
-    resume: bool = False
-    overrides: tuple[str, ...] = ()
-    expr: str | None = None
-    make_evaluator: Callable[[Any], Any] | None = None
-    train: Callable[..., list[Any]] | None = None
-    echo: Echo = lambda _msg: None
-    max_batch: int = 64
-    algos: tuple[str, ...] | None = None
-    envs: tuple[str, ...] | None = None
-
+_search_config = search_config  # the name this module had for it (tests import it from here)
 
 #: Suffix of a constant-control arm: ``evolved_const`` controls ``evolved``.
 CONST_SUFFIX = "_const"
@@ -120,8 +97,6 @@ def planned_groups(exp: Experiment) -> list[tuple[str, str]]:
             out += [("train", f"{prefix}/{a}") for a in exp.approaches]
         return out
     if exp.kind == "validity":
-        from symreward.experiments.validity import planned_validity_groups
-
         return planned_validity_groups(exp)
     out = [("train", f"C/{v}/{arm}") for v in exp.variants for arm in _C_ARMS]
     return out + [("train", f"C/{v}/shaped{CONST_SUFFIX}") for v in exp.variants]
@@ -158,7 +133,7 @@ def _run_stages(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
         ctx = dataclasses.replace(ctx, overrides=search_overrides(ctx.overrides))
     if exp.kind == "grid":
         for stage, _ in searches:
-            summary["stages"].append(_search(exp, ctx, stage))
+            summary["stages"].append(search(exp, ctx, stage))
     elif exp.kind == "approaches":
         for env, algo in approach_cells(exp):
             where = algo if env is None else f"{env} {algo}"
@@ -172,8 +147,6 @@ def _run_stages(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
                     and st.settings.get("env") == env]
             summary["stages"] += _approaches(exp.cell(env, algo), ctx, algo, mine, env)
     elif exp.kind == "validity":
-        from symreward.experiments.validity import run_validity
-
         summary["stages"] += run_validity(exp, ctx)
     else:
         summary["stages"] += _transfer(exp, ctx)
@@ -195,7 +168,7 @@ def _resolved_searches(exp: Experiment, ctx: ExperimentContext) -> list[tuple[Se
     """
     stages = search_stages(exp, ctx.overrides)
     sctx = dataclasses.replace(ctx, overrides=search_overrides(ctx.overrides))
-    out = [(st, _search_config(_cell_of(exp, st), sctx, st.group, st.settings, echo=False))
+    out = [(st, search_config(_cell_of(exp, st), sctx, st.group, st.settings, echo=False))
            for st in stages]
     budgets = {st.group: c.runs * c.search.population * c.search.generations for st, c in out}
     if len(set(budgets.values())) > 1:
@@ -264,133 +237,8 @@ def _refuse_other_design(exp: Experiment, ctx: ExperimentContext, store: Any,
             if run.config.get("seeds") != seeds:
                 raise ExperimentError(
                     f"{where} group {group!r} trained on other seeds "
-                    f"({_seed_range(run.config.get('seeds'))}, now {_seed_range(seeds)}): it was "
+                    f"({seed_range(run.config.get('seeds'))}, now {seed_range(seeds)}): it was "
                     "written by other experiment definitions; use another --db")
-
-
-def _seed_range(seeds: Any) -> str:
-    """``[42, 43, 44]`` -> ``"seeds 42-44"``; ``[42]`` -> ``"seed 42"``; else the list."""
-    if isinstance(seeds, list) and seeds and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
-        return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
-    return f"seeds {seeds!r}"
-
-
-@dataclasses.dataclass(frozen=True)
-class _Arm:
-    """One final-training arm: its group, env, shaping (prefix or None) and how the shaping is
-    applied. ``control_of``: for a constant control, the arm whose mean it carries."""
-
-    group: str
-    env: str
-    prefix: str | None
-    mode: str = "additive"
-    clip: tuple[float, float] | None = None
-    control_of: str | None = None
-    source: Mapping[str, Any] | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class _Setup:
-    """How an experiment's final trainings train: the search's RL hyperparameters (as a
-    :class:`symreward.config.RunConfig`), its shaping mode and its range clip."""
-
-    cfg: Any
-    mode: str
-    clip: tuple[float, float] | None
-
-    @classmethod
-    def of(cls, cfg: Any) -> _Setup:
-        from symreward.search.evaluation import shaping_clip_of
-
-        return cls(cfg, cfg.training.shaping_mode, shaping_clip_of(cfg))
-
-    def arm(self, group: str, env: str, prefix: str | None) -> _Arm:
-        """A shaped (or, with prefix None, unshaped) arm trained like the search's candidates."""
-        if prefix is None:
-            return _Arm(group, env, None)
-        return _Arm(group, env, prefix, self.mode, self.clip)
-
-
-def _search_config(exp: Experiment, ctx: ExperimentContext, group: str,
-                   settings: Mapping[str, Any], *, echo: bool = True) -> Any:
-    """The RunConfig of one search stage. With a final training (B), ``training.final_steps`` is
-    its length, so the fitness runs are its beginning (at least the fitness run's own length:
-    a fitness run longer than a scaled-down final training keeps its own schedule)."""
-    load_config = _loader(exp.preset)
-    options = {**settings, "group": group, "training.max_batch": ctx.max_batch}
-    if not exp.final_steps:
-        return load_config(options=options, overrides=ctx.overrides)
-    plain = load_config(options={**options, "fitness.schedule": "compressed"},
-                        overrides=[o for o in ctx.overrides if not o.startswith("fitness.schedule")])
-    final = max(exp.final_steps, plain.training.total_timesteps)
-    if final != exp.final_steps and echo:
-        ctx.echo(f"[{exp.name}] {group}: the fitness run ({plain.training.total_timesteps} steps) "
-                 f"is longer than the final training ({exp.final_steps}); it keeps its own schedule")
-    return load_config(options={**options, "training.final_steps": final}, overrides=ctx.overrides)
-
-
-def _loader(preset: str | None) -> Callable[..., Any]:
-    """:func:`symreward.config.load_config` with ``preset`` applied (None: none)."""
-    from symreward.config import load_config
-
-    if preset is None:
-        return load_config
-    return lambda **kw: load_config(**kw, preset=preset)
-
-
-def _search(exp: Experiment, ctx: ExperimentContext, kind: str | SearchStage, group: str = "",
-            settings: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """One evolution or random search (all its runs) as one group: a planned
-    :class:`~symreward.experiments.plan.SearchStage` (A, B), or its kind, group and settings
-    (V). The summary's ``best_*`` is the best evaluation by fitness over all the group's runs,
-    the function B's final trainings take from it (``selected``)."""
-    from symreward.search.loop import run_study
-    from symreward.store import Store, StoreError
-
-    label = None
-    if isinstance(kind, SearchStage):
-        kind, group, settings, label = kind.kind, kind.group, kind.settings, kind.label
-    cfg = _search_config(exp, ctx, group, settings or {})
-    started = ctx.db.exists() and any(
-        r.kind == kind and r.group_label == group for r in Store.inspect(ctx.db)
-    )
-    ctx.echo(f"[{exp.name}] {kind} {group}" + (f" ({label})" if label else "") +
-             f": {cfg.runs} run(s) x {cfg.search.population} x {cfg.search.generations} "
-             f"evaluations, {_seed_range(list(range(cfg.seed_base, cfg.seed_base + cfg.runs)))},"
-             f" reuse {cfg.search.reuse}" + (" (resuming)" if started else ""))
-    evaluator = _evaluator(ctx, cfg)
-    try:
-        result = run_study(cfg, ctx.db, kind=kind, evaluator=evaluator, resume=started,
-                           on_generation=lambda rep: _echo_generation(ctx, group, rep))
-    except StoreError as exc:
-        raise ExperimentError(str(exc)) from None
-    finally:
-        if hasattr(evaluator, "close"):
-            evaluator.close()
-    best = result.best or {}
-    out = {"kind": kind, "group": group, "evaluations": result.evaluations,
-           "reused": result.reused, "best_expr": best.get("expr"), "best_fitness": best.get("fitness"),
-           "best_eval_id": best.get("eval_id"),
-           "best_shaping_mean": (best.get("components") or {}).get("shaping_mean")}
-    if label is not None:
-        seeds = {r.run_id: r.seed for r in result.runs}
-        out.update({
-            "label": label, "runs": cfg.runs,
-            "run_seeds": [cfg.seed_base, cfg.seed_base + cfg.runs - 1],
-            "reuse": cfg.search.reuse,
-            "selected": {"rule": f"best fitness over all {cfg.runs} runs", "expr": best.get("expr"),
-                         "fitness": best.get("fitness"), "eval_id": best.get("eval_id"),
-                         "run_seed": seeds.get(best.get("run_id"))},
-        })
-    return out
-
-
-def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
-    if rep.stats is not None:
-        s = rep.stats
-        ctx.echo(f"  {group} run {rep.run_index + 1} generation {rep.generation + 1}/{rep.generations}:"
-                 f" best {s['best']:.1f}, median {s['median']:.1f}, trained {s['trained']},"
-                 f" reused {s['reused']}, {rep.wall_s:.1f} s")
 
 
 def constant_expr(mean: float) -> str:
@@ -420,12 +268,12 @@ def _approaches(exp: Experiment, ctx: ExperimentContext, algo: str,
     from symreward.envs.spec import env_spec
     from symreward.expr import to_prefix
 
-    stages = [_search(exp, ctx, st) for st in searches]
+    stages = [search(exp, ctx, st) for st in searches]
     prefix = cell_prefix(exp, env, algo)
     settings = {**exp.search, "training.algo": algo}
     if env is not None:
         settings = {**settings, **exp.search_env.get(env, {}), "env": env}
-    setup = _Setup.of(_search_config(exp, ctx, f"{prefix}/final", settings, echo=False))
+    setup = Setup.of(search_config(exp, ctx, f"{prefix}/final", settings, echo=False))
     arm_env = "CartPole" if env is None else env
     manual = exp.manual or env_spec(arm_env).manual_shaping
     shaping = {
@@ -456,9 +304,9 @@ def _approaches(exp: Experiment, ctx: ExperimentContext, algo: str,
                     "rule": "best fitness over all runs of the search"})
             arms.append(arm)
         elif base in means:
-            arms.append(_Arm(f"{prefix}/{a}", arm_env,
-                             constant_expr(_recorded_mean(means[base])),
-                             control_of=f"{prefix}/{base}"))
+            arms.append(Arm(f"{prefix}/{a}", arm_env,
+                            constant_expr(_recorded_mean(means[base])),
+                            control_of=f"{prefix}/{base}"))
         else:
             raise ExperimentError(f"experiment {exp.name}: approach {a!r} has no recorded mean "
                                   f"(constant controls exist for {', '.join(means)})")
@@ -481,19 +329,19 @@ def _transfer(exp: Experiment, ctx: ExperimentContext) -> list[dict[str, Any]]:
     arms = [setup.arm(f"C/{v}/{arm}", v, prefix if arm == "shaped" else None)
             for v in exp.variants for arm in _C_ARMS]
     stages = _train_arms(exp, ctx, exp.algo, arms, setup)
-    controls = [_Arm(f"C/{v}/shaped{CONST_SUFFIX}", v,
-                     constant_expr(_shaped_arm_mean(ctx.db, f"C/{v}/shaped")),
-                     control_of=f"C/{v}/shaped") for v in exp.variants]
+    controls = [Arm(f"C/{v}/shaped{CONST_SUFFIX}", v,
+                    constant_expr(_shaped_arm_mean(ctx.db, f"C/{v}/shaped")),
+                    control_of=f"C/{v}/shaped") for v in exp.variants]
     return stages + _train_arms(exp, ctx, exp.algo, controls, setup)
 
 
-def _transfer_setup(exp: Experiment, ctx: ExperimentContext, *, from_store: bool) -> _Setup:
+def _transfer_setup(exp: Experiment, ctx: ExperimentContext, *, from_store: bool) -> Setup:
     """C trains like the search its function came from: B's stored config (shaping mode, range
     clip, hyperparameters) where the function is B's best, else the defaults with the
     ``--set`` overrides."""
     from symreward.store import Store
 
-    cfg = _loader(exp.preset)(options={"training.algo": exp.algo,
+    cfg = loader(exp.preset)(options={"training.algo": exp.algo,
                                        "training.final_steps": exp.final_steps,
                                        "fitness.schedule": "compressed"}, overrides=ctx.overrides)
     if from_store and ctx.db.exists():
@@ -513,8 +361,8 @@ def _transfer_setup(exp: Experiment, ctx: ExperimentContext, *, from_store: bool
                     f"experiment {exp.name}: {exp.expr_from_group!r} was searched with preset "
                     f"{searched or 'none'}, not {exp.preset or 'none'}; pass --preset "
                     f"{searched or 'none'}, or --expr to train the function with this preset")
-            return _Setup.of(stored)
-    return _Setup.of(cfg)
+            return Setup.of(stored)
+    return Setup.of(cfg)
 
 
 def _stored_run_config(config: Mapping[str, Any]) -> Any:
@@ -561,18 +409,18 @@ def _best_of_group(db: Path, group: str) -> str | None:
     return None if best is None else str(best["expr"])
 
 
-def _train_arms(exp: Experiment, ctx: ExperimentContext, algo: str, arms: Sequence[_Arm],
-                setup: _Setup) -> list[dict[str, Any]]:
+def _train_arms(exp: Experiment, ctx: ExperimentContext, algo: str, arms: Sequence[Arm],
+                setup: Setup) -> list[dict[str, Any]]:
     """Train every arm over the final seeds; arms run as one population batch per
     ``ctx.max_batch`` agents and each arm commits as one ``train`` run."""
     from symreward.store import Store
 
     todo = []
     stages = []
-    rl = _rl_config(algo, exp.final_steps, setup.cfg)
+    rl = rl_config(algo, exp.final_steps, setup.cfg)
     with Store.open(ctx.db, create=True) as store:
         for arm in arms:
-            wanted = _arm_config(exp, algo, arm, rl)
+            wanted = arm_config(exp, algo, arm, rl)
             stored = store.runs(kind="train", group_label=arm.group)
             if stored:
                 if stored[0].config != wanted:
@@ -602,7 +450,7 @@ def _train_arms(exp: Experiment, ctx: ExperimentContext, algo: str, arms: Sequen
     return stages
 
 
-def _arm_label(arm: _Arm) -> str:
+def _arm_label(arm: Arm) -> str:
     """What sets an arm apart: ``B/ppo/evolved`` -> ``algo = ppo, shaping = evolved``,
     ``C/HighGravity/shaped`` -> ``env = HighGravity, shaping = shaped``,
     ``D/Acrobot-v1/dqn/none`` -> ``env = Acrobot-v1, algo = dqn, shaping = none``."""
@@ -616,64 +464,7 @@ def _arm_label(arm: _Arm) -> str:
     return f"shaping = {parts[-1]}"
 
 
-def _arm_config(exp: Experiment, algo: str, arm: _Arm, rl: Any) -> dict[str, Any]:
-    """What a ``train`` arm stores as its config (and what resume compares): always the
-    experiment, algo, env, shaping, seeds (``final_seed_base + i``) and rl hyperparameters, and
-    for B, C and D ``paired_by_seed``; ``preset`` where the experiment has one; ``env_spec``
-    outside CartPole; ``source``, ``shaping_mode`` (not additive), ``shaping_clip`` and
-    ``control`` where they apply. Resume compares the whole dict, so an arm stored before
-    ``paired_by_seed``, ``preset`` and the 42 + i seeds existed does not compare equal and
-    ``--resume`` refuses its store (by its seeds already in :func:`_refuse_other_design`)."""
-    from symreward.envs.spec import env_spec
-    from symreward.rl import config_to_dict
-
-    out: dict[str, Any] = {
-        "experiment": exp.name, "algo": algo, "env": arm.env, "shaping": arm.prefix or "none",
-        "seeds": final_seed_list(exp), "rl": config_to_dict(rl),
-    }
-    if exp.kind in ("approaches", "transfer"):
-        out["paired_by_seed"] = (arm.group.rsplit("/", 1)[0] if exp.kind == "approaches"
-                                 else exp.name)
-    spec = env_spec(arm.env)
-    if not spec.is_cartpole:  # as `symreward train` records it: the analysis reads the measure
-        out["env_spec"] = spec.record()
-    if exp.preset is not None:
-        out["preset"] = exp.preset
-    if arm.source is not None:
-        out["source"] = dict(arm.source)
-    if arm.prefix is not None and arm.mode != "additive":
-        out["shaping_mode"] = arm.mode
-    if arm.prefix is not None and arm.clip is not None:
-        out["shaping_clip"] = list(arm.clip)
-    if arm.control_of is not None:
-        out["control"] = {"kind": "constant", "of": arm.control_of}
-    return out
-
-
-def _rl_config(algo: str, steps: int, cfg: Any | None = None) -> Any:
-    """The final trainings' hyperparameters: the search's (``cfg``, a RunConfig) or the
-    defaults, over ``steps`` env steps with their own schedule, and their periodic greedy
-    evaluation (``training.eval_every`` / ``eval_episodes``; default every 5,120 steps)."""
-    from symreward.hyperparams import build_rl_config
-
-    hyper = None  # the defaults
-    if cfg is not None and cfg.training.algo == algo:
-        hyper = cfg.training.ppo if algo == "ppo" else cfg.training.dqn
-    return build_rl_config(algo, hyper, total_timesteps=steps, eval=_eval_config(cfg))
-
-
-def _eval_config(cfg: Any | None) -> Any:
-    """The final trainings' :class:`symreward.rl.EvalConfig` from a RunConfig (None: defaults);
-    None where ``training.eval_every`` is 0 (off)."""
-    from symreward.hyperparams import EvalConfig
-
-    if cfg is None:
-        return EvalConfig()
-    every, episodes = cfg.training.eval_every, cfg.training.eval_episodes
-    return EvalConfig(every=every, episodes=episodes) if every > 0 else None
-
-
-def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment, chunk: Sequence[_Arm],
+def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment, chunk: Sequence[Arm],
                  rl: Any) -> list[list[Any]]:
     from symreward.envs import resolve_env
     from symreward.rl import AgentSpec, Shaping, train_population
@@ -697,15 +488,3 @@ def _parse(text: str, env: str) -> Any:
 
     spec = env_spec(env)
     return parse_expr(text) if spec is CARTPOLE else parse_expr(text, env=spec)
-
-
-def _evaluator(ctx: ExperimentContext, cfg: Any) -> Any:
-    """The search's evaluator: ``ctx.make_evaluator`` or the backend ``training.backend`` names."""
-    if ctx.make_evaluator is not None:
-        return ctx.make_evaluator(cfg)
-    from symreward.backends import BackendError, make_evaluator
-
-    try:
-        return make_evaluator(cfg)
-    except BackendError as exc:
-        raise ExperimentError(str(exc)) from None

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from symreward.experiments.definitions import Experiment, ExperimentError
+from symreward.experiments.setup import Setup, arm_config, rl_config, search, search_config
 
 __all__ = ["Candidate", "select_candidates", "planned_validity_groups", "run_validity",
            "fitness_group", "RESERVED_KEYS"]
@@ -192,8 +193,6 @@ def _stage_context(ctx: Any) -> Any:
 
 
 def _run_algo(exp: Experiment, ctx: Any, algo: str) -> list[dict[str, Any]]:
-    from symreward.experiments.runner import _search, _search_config
-
     standard = _standard(ctx, algo)
     sctx = _stage_context(ctx)
     settings = _settings(exp)
@@ -203,8 +202,8 @@ def _run_algo(exp: Experiment, ctx: Any, algo: str) -> list[dict[str, Any]]:
         pool_group = exp.candidates_from.replace("{algo}", algo)
     else:
         pool_group = f"V/{algo}/pool"
-        stages.append(_search(exp, sctx, "random", pool_group,
-                              {**first, "search.population": exp.pool_population}))
+        stages.append(search(exp, sctx, "random", pool_group,
+                             {**first, "search.population": exp.pool_population}))
     candidates = _candidates(exp, ctx, pool_group)
     ctx.echo(f"[{exp.name}] {algo}: {len(candidates)} candidates from {pool_group!r}, fitness "
              f"{candidates[0].pool_fitness:.1f} .. {candidates[-1].pool_fitness:.1f}")
@@ -213,10 +212,10 @@ def _run_algo(exp: Experiment, ctx: Any, algo: str) -> list[dict[str, Any]]:
         options = _setting_options(exp, algo, schedule, steps, standard)
         group = fitness_group(algo, schedule, steps)
         groups.append(group)
-        stages.append(_search(exp, sctx, "evolve", group, {
+        stages.append(search(exp, sctx, "evolve", group, {
             **options, "search.population": len(candidates),
             "search.seed_exprs": [c.expr for c in candidates], "search.reuse": "off"}))
-    final_cfg = _search_config(exp, sctx, f"V/{algo}/final", first, echo=False)
+    final_cfg = search_config(exp, sctx, f"V/{algo}/final", first, echo=False)
     stages += _final_trainings(exp, ctx, algo, candidates, final_cfg, groups)
     return stages
 
@@ -254,19 +253,17 @@ def _final_trainings(exp: Experiment, ctx: Any, algo: str, candidates: Sequence[
                      cfg: Any, fitness_groups: Sequence[str]) -> list[dict[str, Any]]:
     """Train every candidate and the reference over the final seeds (population batches of
     ``ctx.max_batch`` agents), one ``train`` run per candidate, committed batch by batch."""
-    from symreward.experiments.runner import _arm_config, _rl_config, _Setup
-
-    setup = _Setup.of(cfg)
-    rl = _rl_config(algo, exp.final_steps, setup.cfg)
+    setup = Setup.of(cfg)
+    rl = rl_config(algo, exp.final_steps, setup.cfg)
     final, none = f"V/{algo}/final", f"V/{algo}/none"
     jobs = []
     for c in candidates:
         arm = setup.arm(final, cfg.env, c.expr)
-        jobs.append(_Job(arm, {**_arm_config(exp, algo, arm, rl), "validity": {
+        jobs.append(_Job(arm, {**arm_config(exp, algo, arm, rl), "validity": {
             "candidate": c.as_config(), "fitness_groups": list(fitness_groups),
             "baseline_group": none}}, c.canonical_key))
     ref = setup.arm(none, cfg.env, None)
-    jobs.append(_Job(ref, {**_arm_config(exp, algo, ref, rl), "validity": {"role": "baseline"}},
+    jobs.append(_Job(ref, {**arm_config(exp, algo, ref, rl), "validity": {"role": "baseline"}},
                      None))
     todo = _unstored(exp, ctx, jobs)
     solved = _train_jobs(exp, ctx, algo, todo, rl, cfg)

@@ -11,9 +11,9 @@ from typing import Any
 
 import torch
 
-from symreward.hyperparams import build_rl_config
 from symreward.rl.bench_parallel import machine_pool, processes_for
-from symreward.rl.config import AgentSpec, DQNConfig, EvalConfig, PPOConfig
+from symreward.rl.bench_setup import bench_agents, bench_config
+from symreward.rl.config import DQNConfig, EvalConfig, PPOConfig
 from symreward.rl.flops import dqn_flops_per_step, ppo_flops_per_step
 
 __all__ = ["gemm_rate", "training_rate", "default_steps", "bench_config", "eval_overhead",
@@ -47,16 +47,6 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def bench_config(algo: str, steps: int, precision: str = "auto",
-                 eval_config: EvalConfig | None = None) -> PPOConfig | DQNConfig:
-    """Default hyperparameters with ``steps`` per agent; DQN learns from the first chunk on, so
-    the whole measurement is in its steady state (rollout + a train every 10 steps)."""
-    overrides: dict[str, Any] = {"precision": precision}
-    if algo == "dqn":
-        overrides["learning_starts"] = 0
-    return build_rl_config(algo, total_timesteps=steps, eval=eval_config, **overrides)
-
-
 def default_steps(algo: str, agents: int) -> int:
     """Per-agent steps so one measurement takes a few seconds here: 1M/K env-steps in total,
     at least 5 PPO updates (2,560) and at most 20,480 per agent."""
@@ -64,17 +54,6 @@ def default_steps(algo: str, agents: int) -> int:
     if algo == "ppo":
         per = (per // 512) * 512
     return per
-
-
-def bench_agents(first_seed: int, agents: int, env: str | None = None) -> list[AgentSpec]:
-    """Unshaped agents of seeds ``first_seed ..`` in ``env``'s default physics (None:
-    CartPole)."""
-    if env is None:
-        return [AgentSpec(seed=s) for s in range(first_seed, first_seed + agents)]
-    from symreward.envs.spec import env_spec
-
-    params = env_spec(env).make_params()
-    return [AgentSpec(seed=s, env=params) for s in range(first_seed, first_seed + agents)]
 
 
 def training_rate(algo: str, agents: int, steps: int, *, device: str = "cpu",

@@ -18,6 +18,8 @@ from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
+from symreward.rl.bench_setup import bench_agents, bench_config
+
 __all__ = ["split_agents", "MachinePool", "machine_pool", "processes_for", "train_share"]
 
 #: Seconds a process waits at the start barrier for the others before giving up.
@@ -41,7 +43,6 @@ def train_share(algo: str, first_seed: int, agents: int, steps: int, precision: 
     same clock in every process). The window starts when every process of the measurement has
     reached ``barrier`` at its first progress report. ``env``: the environment (None:
     CartPole). Runs in a worker process."""
-    from symreward.rl.bench import bench_agents, bench_config
     from symreward.rl.population import train_population
 
     stamps: list[tuple[float, int]] = []

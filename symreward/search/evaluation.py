@@ -7,8 +7,9 @@ on the batch's size or the other jobs; that makes a resumed run equal an uninter
 
 * :class:`~symreward.backends.inprocess.TrainingEvaluator` (re-exported here): in-process,
   population-batched PPO/DQN, beside the other backends in :mod:`symreward.backends`. Its
-  training config comes from :func:`rl_config_of` and :func:`shaping_clip_of` below, which every
-  backend shares.
+  training config comes from :func:`rl_config_of` and :func:`shaping_clip_of`, which every
+  backend shares; they and :class:`TrainJob` live in :mod:`symreward.backends.jobs` (re-exported
+  here).
 * :class:`SyntheticEvaluator`: no training; a cheap deterministic stand-in for tests and for
   timing the search machinery itself. Its "curves" mean nothing.
 """
@@ -18,11 +19,12 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from symreward.backends.inprocess import TrainingEvaluator
+from symreward.backends.jobs import TrainJob, rl_config_of, shaping_clip_of
 
 __all__ = [
     "shaping_clip_of",
@@ -34,14 +36,6 @@ __all__ = [
     "SyntheticEvaluator",
     "TrainingEvaluator",
 ]
-
-
-@dataclass(frozen=True)
-class TrainJob:
-    """One candidate to train: a GP tree and the seed of its agent."""
-
-    tree: Any
-    seed: int
 
 
 class CurveSource(Protocol):
@@ -61,36 +55,6 @@ class Evaluator(Protocol):
     def train(self, jobs: Sequence[TrainJob]) -> Sequence[CurveSource]: ...
 
     def close(self) -> None: ...
-
-
-def shaping_clip_of(cfg: Any) -> tuple[float, float] | None:
-    """The clip a :class:`symreward.config.RunConfig` puts on its shaping function while
-    training: [0, 1] with ``fitness.domain = "clip"``, else ``training.shaping_clip`` (or
-    none)."""
-    from symreward.fitness import DOMAIN_RANGE
-
-    if cfg.fitness.domain == "clip":
-        return DOMAIN_RANGE
-    clip = cfg.training.shaping_clip
-    return (float(clip[0]), float(clip[1])) if clip else None
-
-
-def rl_config_of(cfg: Any, *, total_timesteps: int | None = None) -> Any:
-    """The PPOConfig / DQNConfig of a :class:`symreward.config.RunConfig`'s fitness runs.
-
-    ``total_timesteps`` defaults to the fitness run's ``phases x phase_steps``. With
-    ``fitness.schedule = "final"`` the schedules run over ``training.final_steps``, so the run
-    is the beginning of the final training; with ``"compressed"`` over the run itself.
-    """
-    from symreward.hyperparams import build_rl_config
-
-    t = cfg.training
-    steps = t.total_timesteps if total_timesteps is None else int(total_timesteps)
-    horizon = t.final_steps if cfg.fitness.schedule == "final" else None
-    if horizon is not None and horizon <= steps:
-        horizon = None  # the run is the whole final training (or longer): its own schedule
-    hyper = t.ppo if t.algo == "ppo" else t.dqn
-    return build_rl_config(t.algo, hyper, total_timesteps=steps, schedule_timesteps=horizon)
 
 
 @dataclass
