@@ -134,6 +134,9 @@ class BatchedAcrobot(BatchedClassicEnv):
     STATE_DIM = abi.AC_STATE_DIM
     OBS_DIM = abi.AC_OBS_DIM
     NOISE_DIM = abi.AC_NOISE_DIM
+    PARAMS_TYPE = AcrobotParams
+    _packed_row = staticmethod(_packed_row)
+    params: tuple[AcrobotParams, ...]
     NATIVE_STEP = "acrobot_step"
 
     def __init__(
@@ -146,12 +149,8 @@ class BatchedAcrobot(BatchedClassicEnv):
         reset_low: float = RESET_LOW,
         reset_high: float = RESET_HIGH,
     ) -> None:
-        params = self._checked_params(params, AcrobotParams)
-        super().__init__(len(params), device=device, max_episode_steps=max_episode_steps,
-                         seed=seed, reset_low=reset_low, reset_high=reset_high)
-        self.params: tuple[AcrobotParams, ...] = params
-        self._packed = torch.tensor([_packed_row(p) for p in params], dtype=torch.float64,
-                                    device=self.device).contiguous()
+        super().__init__(params, device=device, max_episode_steps=max_episode_steps, seed=seed,
+                         reset_low=reset_low, reset_high=reset_high)
         self._c = self._packed.unbind(1)
         dt = self._c[abi.AC_DT]
         self._dt, self._dt2, self._dt6 = dt, dt / 2.0, dt / 6.0

@@ -17,11 +17,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
-
 import torch
 from torch import Tensor
 
+from symreward.envs.classic import BatchedClassicEnv, StepResult
 from symreward.envs.params import CartPoleParams
 
 __all__ = [
@@ -41,28 +40,19 @@ RESET_LOW = -0.05
 RESET_HIGH = 0.05
 
 
-class StepResult(NamedTuple):
-    """Result of :meth:`BatchedCartPole.step` (all tensors on the env's device).
-
-    obs: (B, 4) float32, already reset where the episode ended.
-    reward: (B,) float32, 1.0 everywhere (gymnasium's reward, terminating step included).
-    terminated: (B,) bool, pole angle beyond 12 degrees or cart beyond 2.4.
-    truncated: (B,) bool, the episode reached ``max_episode_steps`` (may be True together with
-        ``terminated``, exactly like gymnasium's ``TimeLimit``).
-    final_obs: (B, 4) float32, the observation this step produced, before any reset.
-    episode_length: (B,) int64, length of the episode that ended this step, 0 where none ended.
-    """
-
-    obs: Tensor
-    reward: Tensor
-    terminated: Tensor
-    truncated: Tensor
-    final_obs: Tensor
-    episode_length: Tensor
+def _packed_row(p: CartPoleParams) -> list[float]:
+    """One env's row of the (B, 7) constants the C step reads (env.c); the derived ones are
+    computed in Python exactly as gymnasium's ``__init__`` does."""
+    return [p.force_mag, p.masspole * p.length, p.masspole + p.masscart, p.gravity, p.length,
+            p.masspole, p.tau]
 
 
-class BatchedCartPole:
+class BatchedCartPole(BatchedClassicEnv):
     """``B`` CartPole environments stepped as one tensor program (no Python loop over envs).
+
+    Actions: 1 pushes right, any other value (and False) pushes left (gymnasium: 0/1); bool
+    action tensors are accepted. The bookkeeping (state, resets, autoreset, the generator) is
+    :class:`symreward.envs.classic.BatchedClassicEnv`'s.
 
     Args:
         params: one :class:`CartPoleParams` per environment (``B = len(params)``).
@@ -72,6 +62,15 @@ class BatchedCartPole:
             without ``reset_noise``. None seeds it non-deterministically.
         reset_low, reset_high: bounds of the reset state, ``low + (high - low) * u``.
     """
+
+    NAME = "CartPole"
+    STATE_DIM = 4
+    OBS_DIM = 4
+    NOISE_DIM = 4
+    NUM_ACTIONS = 2
+    PARAMS_TYPE = CartPoleParams
+    _packed_row = staticmethod(_packed_row)
+    params: tuple[CartPoleParams, ...]
 
     def __init__(
         self,
@@ -83,121 +82,40 @@ class BatchedCartPole:
         reset_low: float = RESET_LOW,
         reset_high: float = RESET_HIGH,
     ) -> None:
-        params = tuple(params)
-        if not params:
-            raise ValueError("BatchedCartPole needs at least one CartPoleParams")
-        for p in params:
-            if not isinstance(p, CartPoleParams):
-                raise TypeError(f"params must be CartPoleParams, got {type(p).__name__}")
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int):
-            raise TypeError(f"max_episode_steps must be an int, got {max_episode_steps!r}")
-        if max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        if not (math.isfinite(reset_low) and math.isfinite(reset_high) and reset_low <= reset_high):
-            raise ValueError(f"need finite reset_low <= reset_high, got {reset_low}, {reset_high}")
+        # tuple() first: unlike MountainCar/Acrobot, an int B is not accepted
+        super().__init__(tuple(params), device=device, max_episode_steps=max_episode_steps,
+                         seed=seed, reset_low=reset_low, reset_high=reset_high)
+        col = self._packed.unbind(1)
+        self._force_mag, self._polemass_length, self._total_mass = col[0], col[1], col[2]
+        self._gravity, self._length, self._masspole = col[3], col[4], col[5]
+        self._neg_force_mag = -col[0]  # negation is exact
+        self._tau = col[6][:, None]  # (B, 1), multiplies all four rates
 
-        self.params: tuple[CartPoleParams, ...] = params
-        self.num_envs: int = len(params)
-        self.device = torch.device(device)
-        self.max_episode_steps = max_episode_steps
-        self.reset_low = float(reset_low)
-        self.reset_high = float(reset_high)
-
-        def column(values: Sequence[float]) -> Tensor:
-            return torch.tensor(values, dtype=torch.float64, device=self.device)
-
-        self._gravity = column([p.gravity for p in params])
-        self._masspole = column([p.masspole for p in params])
-        # Derived constants computed in Python exactly as gymnasium's __init__ does.
-        self._total_mass = column([p.masspole + p.masscart for p in params])
-        self._polemass_length = column([p.masspole * p.length for p in params])
-        self._length = column([p.length for p in params])
-        self._force_mag = column([p.force_mag for p in params])
-        self._neg_force_mag = column([-p.force_mag for p in params])
-        self._tau = column([p.tau for p in params])[:, None]  # (B, 1), multiplies all four rates
-
-        self._generator = torch.Generator(device=self.device)
-        if seed is None:
-            self._generator.seed()
-        else:
-            self._generator.manual_seed(int(seed))
-
-        self._state: Tensor | None = None
-        self._elapsed = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
-        # for the C step (symreward.native, env.c): per-env constants, one row each
-        self._packed = torch.stack((self._force_mag, self._polemass_length, self._total_mass,
-                                    self._gravity, self._length, self._masspole,
-                                    self._tau[:, 0]), 1).contiguous()
-        self._native: object | None = None if self.device.type == "cpu" else False
-
-    # ---------------------------------------------------------------- state access
-    @property
-    def state(self) -> Tensor:
-        """(B, 4) float64 physical state ``x, x_dot, theta, theta_dot`` (a copy can be assigned)."""
-        if self._state is None:
-            raise RuntimeError("BatchedCartPole: call reset_states(noise) before using the state")
-        return self._state
-
-    @state.setter
-    def state(self, value: Tensor) -> None:
-        value = torch.as_tensor(value, dtype=torch.float64, device=self.device)
-        if value.shape != (self.num_envs, 4):
-            raise ValueError(f"state must have shape ({self.num_envs}, 4), got {tuple(value.shape)}")
-        self._state = value.clone()
-
-    @property
-    def elapsed(self) -> Tensor:
-        """(B,) int64 steps taken in each environment's current episode."""
-        return self._elapsed
-
-    @elapsed.setter
-    def elapsed(self, value: Tensor) -> None:
-        value = torch.as_tensor(value, dtype=torch.int64, device=self.device)
-        if value.shape != (self.num_envs,):
-            raise ValueError(f"elapsed must have shape ({self.num_envs},), got {tuple(value.shape)}")
-        self._elapsed = value.clone()
-
-    def observations(self) -> Tensor:
-        """(B, 4) float32 observation of the current state."""
-        return self.state.to(torch.float32)
-
-    # ---------------------------------------------------------------- reset
-    def _check_noise(self, noise: Tensor) -> Tensor:
-        if not isinstance(noise, Tensor) or noise.device != self.device:
-            noise = torch.as_tensor(noise, device=self.device)
-        if noise.shape != (self.num_envs, 4):
-            raise ValueError(
-                f"reset noise must have shape ({self.num_envs}, 4), got {tuple(noise.shape)}"
-            )
-        if not noise.is_floating_point():
-            raise TypeError(f"reset noise must be a floating-point tensor, got {noise.dtype}")
-        return noise.to(torch.float64)
-
+    # ---------------------------------------------------------------- hooks of the base class
     def _fresh_states(self, noise: Tensor) -> Tensor:
-        # numpy's Generator.uniform computes low + (high - low) * u; same operations here.
-        return self.reset_low + (self.reset_high - self.reset_low) * noise
+        return self._uniform(noise)
 
-    def reset_states(self, noise: Tensor, *, mask: Tensor | None = None) -> Tensor:
-        """Reset environments from uniform noise.
+    def _observe(self, state: Tensor) -> Tensor:
+        return state.to(torch.float32)
 
-        Args:
-            noise: (B, 4) floats uniform in [0, 1); row i gives env i's reset state.
-            mask: optional (B,) bool; only those rows reset (requires an earlier full reset).
+    def _reward(self, terminated: Tensor) -> Tensor:
+        return torch.ones(self.num_envs, dtype=torch.float32, device=self.device)
 
-        Returns:
-            (B, 4) float32 observations of all environments after the reset.
-        """
-        fresh = self._fresh_states(self._check_noise(noise))
-        if mask is None:
-            self._state = fresh
-            self._elapsed = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
-        else:
-            mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
-            if mask.shape != (self.num_envs,):
-                raise ValueError(f"mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
-            self._state = torch.where(mask[:, None], fresh, self.state)
-            self._elapsed = torch.where(mask, 0, self._elapsed)
-        return self._state.to(torch.float32)
+    def _check_actions(self, actions: Tensor) -> Tensor:
+        """(B,) integer or bool actions as given, or TypeError / ValueError."""
+        if not isinstance(actions, Tensor) or actions.device != self.device:
+            actions = torch.as_tensor(actions, device=self.device)
+        self._check_action_tensor(actions)
+        return actions
+
+    def _check_action_tensor(self, actions: Tensor) -> None:
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape ({self.num_envs},), got {tuple(actions.shape)}")
+        if actions.is_floating_point() or actions.is_complex():
+            raise TypeError(f"actions must be an integer or bool tensor, got {actions.dtype}")
+
+    def _check_action_values(self, actions: Tensor) -> None:
+        """Every value is valid: 1 pushes right, anything else pushes left."""
 
     # ---------------------------------------------------------------- dynamics
     def dynamics(self, state: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
@@ -210,10 +128,7 @@ class BatchedCartPole:
         Returns:
             next_state (B, 4) float64 and terminated (B,) bool.
         """
-        if actions.shape != (self.num_envs,):
-            raise ValueError(f"actions must have shape ({self.num_envs},), got {tuple(actions.shape)}")
-        if actions.is_floating_point() or actions.is_complex():
-            raise TypeError(f"actions must be an integer or bool tensor, got {actions.dtype}")
+        self._check_action_tensor(actions)
         x, x_dot, theta, theta_dot = state.unbind(1)
         force = torch.where(actions == 1, self._force_mag, self._neg_force_mag)
         costheta = torch.cos(theta)
@@ -233,79 +148,15 @@ class BatchedCartPole:
         )
         return next_state, terminated
 
-    def step(self, actions: Tensor, reset_noise: Tensor | None = None) -> StepResult:
-        """Step all B environments, resetting those whose episode ends (same-step autoreset).
-
-        Args:
-            actions: (B,) integer tensor of 0/1 actions.
-            reset_noise: (B, 4) floats uniform in [0, 1); only rows whose episode ends use it.
-                None draws it from the env's own generator (see ``seed``).
-
-        Returns:
-            :class:`StepResult`.
-        """
-        if not isinstance(actions, Tensor) or actions.device != self.device:
-            actions = torch.as_tensor(actions, device=self.device)
-        native = self._native_kernels()
-        if native:
-            return self._native_step(native, actions, reset_noise)
-        next_state, terminated = self.dynamics(self.state, actions)
-        if reset_noise is None:
-            noise = torch.rand(
-                (self.num_envs, 4), generator=self._generator, dtype=torch.float64, device=self.device
-            )
-        else:
-            noise = self._check_noise(reset_noise)
-        elapsed = self._elapsed + 1
-        truncated = elapsed >= self.max_episode_steps
-        done = terminated | truncated
-        self._state = torch.where(done[:, None], self._fresh_states(noise), next_state)
-        self._elapsed = torch.where(done, 0, elapsed)
-        return StepResult(
-            obs=self._state.to(torch.float32),
-            reward=torch.ones(self.num_envs, dtype=torch.float32, device=self.device),
-            terminated=terminated,
-            truncated=truncated,
-            final_obs=next_state.to(torch.float32),
-            episode_length=torch.where(done, elapsed, 0),
-        )
-
-    def native_rollout_views(self) -> tuple[Tensor, Tensor, Tensor]:
-        """(state (B, 4) float64, elapsed (B,) int64, per-env constants (B, 7) float64) as
-        contiguous tensors that a native rollout (symreward.rl.fused.FusedMLPTrainer.rollout)
-        advances in place, so this env stays in step with it."""
-        self._state = self.state.contiguous()
-        self._elapsed = self._elapsed.contiguous()
-        return self._state, self._elapsed, self._packed
-
-    def _native_kernels(self) -> object | None:
-        """The C kernels (symreward.native) on the CPU, else False; looked up once."""
-        if self._native is None:
-            from symreward.native import kernels
-
-            self._native = kernels() or False
-        return self._native
-
     def _native_step(self, native: object, actions: Tensor, reset_noise: Tensor | None) -> StepResult:
         """:meth:`step` in one C call (env.c: the same float64 operations in the same order)."""
-        if actions.shape != (self.num_envs,):
-            raise ValueError(f"actions must have shape ({self.num_envs},), got {tuple(actions.shape)}")
-        if actions.is_floating_point() or actions.is_complex():
-            raise TypeError(f"actions must be an integer or bool tensor, got {actions.dtype}")
         push_right = actions if actions.dtype == torch.bool else actions == 1
-        if reset_noise is None:
-            noise = torch.rand((self.num_envs, 4), generator=self._generator, dtype=torch.float64)
-        else:
-            noise = self._check_noise(reset_noise).contiguous()
+        noise = self._noise(reset_noise).contiguous()
         state, elapsed, obs, final_obs, terminated, truncated, length = native.cartpole_step(
             self.state.contiguous(), self._elapsed.contiguous(), push_right.contiguous(),
             self._packed, noise, reset_low=self.reset_low, reset_high=self.reset_high,
             max_steps=self.max_episode_steps, x_threshold=X_THRESHOLD,
             theta_threshold=THETA_THRESHOLD)
         self._state, self._elapsed = state, elapsed
-        return StepResult(obs=obs, reward=torch.ones(self.num_envs, dtype=torch.float32),
-                          terminated=terminated, truncated=truncated, final_obs=final_obs,
-                          episode_length=length)
-
-    def __repr__(self) -> str:
-        return f"BatchedCartPole(num_envs={self.num_envs}, device={str(self.device)!r})"
+        return StepResult(obs=obs, reward=self._reward(terminated), terminated=terminated,
+                          truncated=truncated, final_obs=final_obs, episode_length=length)

@@ -1,34 +1,56 @@
-"""What the batched MountainCar and Acrobot share: state and episode bookkeeping, resets from
-caller noise, same-step autoreset, action checks, and the choice between the torch step and the
-fused C step (``symreward/native/classic.c``).
+"""What the batched CartPole, MountainCar and Acrobot share: state and episode bookkeeping,
+resets from caller noise, same-step autoreset, action checks, and the choice between the torch
+step and the fused C step (``symreward/native/classic.c``; CartPole's own C step in ``env.c``).
 
 A subclass supplies the physics (:meth:`BatchedClassicEnv.dynamics`), the reset state drawn from
 uniform noise, the observation of a state and the reward; this class never changes their
-floating-point operations. Results come as :class:`symreward.envs.cartpole.StepResult` (with the
-subclass's observation width), so code written for CartPole's batches reads these the same way.
+floating-point operations. Results come as :class:`StepResult` (with the subclass's observation
+width), so code written for CartPole's batches reads the others the same way.
 """
 
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from collections.abc import Sequence
+from typing import Any, ClassVar, NamedTuple
 
 import torch
 from torch import Tensor
 
-from symreward.envs.cartpole import StepResult
-
 __all__ = ["BatchedClassicEnv", "StepResult"]
+
+
+class StepResult(NamedTuple):
+    """Result of a batched env's ``step`` (all tensors on the env's device).
+
+    obs: (B, OBS_DIM) float32, already reset where the episode ended.
+    reward: (B,) float32, the env's reward (CartPole: 1.0 everywhere, terminating step included).
+    terminated: (B,) bool, the episode reached a terminal state (CartPole: pole angle beyond 12
+        degrees or cart beyond 2.4).
+    truncated: (B,) bool, the episode reached ``max_episode_steps`` (may be True together with
+        ``terminated``, exactly like gymnasium's ``TimeLimit``).
+    final_obs: (B, OBS_DIM) float32, the observation this step produced, before any reset.
+    episode_length: (B,) int64, length of the episode that ended this step, 0 where none ended.
+    """
+
+    obs: Tensor
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+    final_obs: Tensor
+    episode_length: Tensor
 
 
 class BatchedClassicEnv:
     """``B`` environments with discrete actions ``0..NUM_ACTIONS-1`` as one tensor program.
 
     Subclasses set the class attributes and implement :meth:`dynamics`, :meth:`_fresh_states`,
-    :meth:`_observe` and :meth:`_reward`; ``self._packed`` (B, P) float64 holds the per-env
-    constants the C step reads (row layout in ``common.h``).
+    :meth:`_observe`, :meth:`_reward` and :meth:`_packed_row`; ``self._packed`` (B, P) float64
+    holds the per-env constants the C step reads (row layout in ``common.h``).
 
     Args:
+        params: one ``PARAMS_TYPE`` per environment (``B = len(params)``); an int ``B`` means B
+            copies of the defaults.
         device: torch device of every tensor this env holds and returns.
         max_episode_steps: truncation length (gymnasium's TimeLimit).
         seed: seed of the env's own ``torch.Generator``, used only when :meth:`step` is called
@@ -42,6 +64,7 @@ class BatchedClassicEnv:
     NOISE_DIM: ClassVar[int] = 0  # uniforms one reset takes (gymnasium's draws, in order)
     NUM_ACTIONS: ClassVar[int] = 3
     NATIVE_STEP: ClassVar[str] = ""  # name of the Kernels method that steps this env in C
+    PARAMS_TYPE: ClassVar[type] = object  # the frozen dataclass of one env's parameters
 
     @classmethod
     def _checked_params(cls, params: object, params_type: type) -> tuple:
@@ -63,15 +86,18 @@ class BatchedClassicEnv:
                 raise TypeError(f"params must be {params_type.__name__}, got {type(p).__name__}")
         return params
 
-    def __init__(self, num_envs: int, *, device: str | torch.device, max_episode_steps: int,
-                 seed: int | None, reset_low: float, reset_high: float) -> None:
+    def __init__(self, params: Sequence[Any] | int, *, device: str | torch.device,
+                 max_episode_steps: int, seed: int | None, reset_low: float,
+                 reset_high: float) -> None:
+        params = self._checked_params(params, self.PARAMS_TYPE)
         if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int):
             raise TypeError(f"max_episode_steps must be an int, got {max_episode_steps!r}")
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         if not (math.isfinite(reset_low) and math.isfinite(reset_high) and reset_low <= reset_high):
             raise ValueError(f"need finite reset_low <= reset_high, got {reset_low}, {reset_high}")
-        self.num_envs: int = num_envs
+        self.params: tuple[Any, ...] = params
+        self.num_envs: int = len(params)
         self.device = torch.device(device)
         self.max_episode_steps = max_episode_steps
         self.reset_low = float(reset_low)
@@ -82,15 +108,17 @@ class BatchedClassicEnv:
         else:
             self._generator.manual_seed(int(seed))
         self._state: Tensor | None = None
-        self._elapsed = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
-        self._packed = torch.empty(num_envs, 0, dtype=torch.float64)
+        self._elapsed = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
+        self._packed = torch.tensor([self._packed_row(p) for p in params], dtype=torch.float64,
+                                    device=self.device).contiguous()
         self._native: object | None = None if self.device.type == "cpu" else False
 
-    def _column(self, values: list[float]) -> Tensor:
-        """(B,) float64 on the env's device."""
-        return torch.tensor(values, dtype=torch.float64, device=self.device)
-
     # ---------------------------------------------------------------- physics (subclasses)
+    @staticmethod
+    def _packed_row(p: Any) -> list[float]:
+        """One env's row of the (B, P) constants the C step reads (layout: ``common.h``)."""
+        raise NotImplementedError
+
     def dynamics(self, state: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
         """One step of the physics; pure. state (B, STATE_DIM) float64, actions (B,) int64 in
         ``0..NUM_ACTIONS-1``; returns next_state (B, STATE_DIM) float64, terminated (B,) bool."""

@@ -48,6 +48,13 @@ def _observation_space() -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float32)
 
 
+def _checked_params(render_mode: str | None, **physics: float) -> CartPoleParams:
+    """The front ends' shared constructor check: no rendering, and valid physical parameters."""
+    if render_mode is not None:
+        raise ValueError(f"render_mode {render_mode!r} is not supported (rendering: none)")
+    return CartPoleParams(**physics)
+
+
 class CartPoleEnv(gymnasium.Env[np.ndarray, int]):
     """One CartPole (gymnasium API). Observation (4,) float32, action ``Discrete(2)``.
 
@@ -69,16 +76,9 @@ class CartPoleEnv(gymnasium.Env[np.ndarray, int]):
         tau: float = 0.02,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (rendering: none)")
-        self.params = CartPoleParams(
-            gravity=gravity,
-            masscart=masscart,
-            masspole=masspole,
-            length=length,
-            force_mag=force_mag,
-            tau=tau,
-        )
+        self.params = _checked_params(render_mode, gravity=gravity, masscart=masscart,
+                                      masspole=masspole, length=length, force_mag=force_mag,
+                                      tau=tau)
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(2)
         self.observation_space = _observation_space()
@@ -153,16 +153,9 @@ class CartPoleVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (rendering: none)")
-        self.params = CartPoleParams(
-            gravity=gravity,
-            masscart=masscart,
-            masspole=masspole,
-            length=length,
-            force_mag=force_mag,
-            tau=tau,
-        )
+        self.params = _checked_params(render_mode, gravity=gravity, masscart=masscart,
+                                      masspole=masspole, length=length, force_mag=force_mag,
+                                      tau=tau)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps

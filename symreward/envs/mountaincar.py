@@ -102,6 +102,9 @@ class BatchedMountainCar(BatchedClassicEnv):
     STATE_DIM = abi.MC_STATE_DIM
     OBS_DIM = abi.MC_OBS_DIM
     NOISE_DIM = abi.MC_NOISE_DIM
+    PARAMS_TYPE = MountainCarParams
+    _packed_row = staticmethod(_packed_row)
+    params: tuple[MountainCarParams, ...]
     NATIVE_STEP = "mountaincar_step"
 
     def __init__(
@@ -114,12 +117,8 @@ class BatchedMountainCar(BatchedClassicEnv):
         reset_low: float = RESET_LOW,
         reset_high: float = RESET_HIGH,
     ) -> None:
-        params = self._checked_params(params, MountainCarParams)
-        super().__init__(len(params), device=device, max_episode_steps=max_episode_steps,
-                         seed=seed, reset_low=reset_low, reset_high=reset_high)
-        self.params: tuple[MountainCarParams, ...] = params
-        self._packed = torch.tensor([_packed_row(p) for p in params], dtype=torch.float64,
-                                    device=self.device).contiguous()
+        super().__init__(params, device=device, max_episode_steps=max_episode_steps, seed=seed,
+                         reset_low=reset_low, reset_high=reset_high)
         col = self._packed.unbind(1)
         self._force = col[abi.MC_FORCE]
         self._neg_gravity = -col[abi.MC_GRAVITY]  # negation is exact: gymnasium's (-gravity)
