@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from symreward.envs.params import BASE_VARIANT, VARIANTS, CartPoleParams, resolve_env, variant_env_id
-from symreward.envs.spec import ENV_SPECS, EnvSpec, env_spec, spec_of_params
+from symreward.envs.params import BASE_VARIANT, VARIANTS, CartPoleParams, variant_env_id
+from symreward.envs.spec import ENV_SPECS, EnvSpec, env_spec, resolve_env, spec_of_params
 
 __all__ = [
     "BASE_VARIANT",

@@ -221,7 +221,7 @@ def gym_spec(gym_id: str) -> Any:
     Raises:
         ValueError: not registered, a dependency is missing, or unsupported spaces (one line).
     """
-    from symreward.envs.spec import EnvSpec
+    from symreward.envs.envspec import EnvSpec
 
     gym = _gymnasium()
     env = _make_one(gym_id)
@@ -258,7 +258,7 @@ def default_variables(n: int) -> tuple[str, ...]:
 
 def _name_problem(name: object, taken: set[str]) -> str | None:
     """Why ``name`` cannot be a variable of the expression language, or None."""
-    from symreward.expr.pset import ACTION_NAME, ERC_NAME
+    from symreward.expr.names import ACTION_NAME, ERC_NAME
     from symreward.expr.primitives import PRIMITIVES
 
     if not isinstance(name, str) or not _NAME.fullmatch(name) or keyword.iskeyword(name):
@@ -403,13 +403,13 @@ class BatchedGymEnv:
                 draws them from the env's own generator.
 
         Returns:
-            :class:`symreward.envs.cartpole.StepResult`: obs / final_obs (B, OBS_DIM) float32,
+            :class:`symreward.envs.classic.StepResult`: obs / final_obs (B, OBS_DIM) float32,
             reward (B,) float32 (the environment's own), terminated / truncated (B,) bool,
             episode_length (B,) int64.
         """
         import torch
 
-        from symreward.envs.cartpole import StepResult
+        from symreward.envs.classic import StepResult
 
         if self._obs is None:
             raise RuntimeError("BatchedGymEnv: call reset_states(noise) before step()")

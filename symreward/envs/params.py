@@ -19,7 +19,6 @@ __all__ = [
     "CartPoleParams",
     "VARIANTS",
     "BASE_VARIANT",
-    "resolve_env",
     "resolve_env_cartpole",
     "variant_env_id",
 ]
@@ -87,24 +86,6 @@ def variant_env_id(variant: str) -> str:
 _ID_PATTERN = re.compile(
     r"^(?:symreward/)?(?:cartpole(?:-(?P<variant>[a-z]+))?|(?P<bare>[a-z]+))(?:-v1)?$"
 )
-
-
-def resolve_env(name: str) -> tuple[str, object]:
-    """Resolve an environment name to ``(canonical name, default physical parameters)``.
-
-    CartPole and its variants as :func:`resolve_env_cartpole` (``CartPoleParams``); the other
-    environments of :data:`symreward.envs.spec.ENV_SPECS` by their gymnasium id or bare name
-    (``MountainCar-v0`` -> ``("MountainCar-v0", MountainCarParams())``, importing torch).
-
-    Raises:
-        ValueError: unknown name; the message lists the known names.
-    """
-    from symreward.envs.spec import CARTPOLE, env_spec
-
-    spec = env_spec(name)
-    if spec is CARTPOLE:
-        return resolve_env_cartpole(name)
-    return spec.name, spec.make_params()
 
 
 def resolve_env_cartpole(name: str) -> tuple[str, CartPoleParams]:

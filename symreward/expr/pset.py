@@ -18,13 +18,11 @@ from typing import Any, Mapping, Sequence
 
 from deap import gp
 
+from .names import ACTION_NAME, ERC_NAME
 from .primitives import PRIMITIVES
 
 CARTPOLE_VARIABLES: tuple[str, ...] = ("x", "v", "theta", "omega")
 MANUAL_SHAPING: str = "sub(1, div(add(abs(div(theta, 0.2095)), abs(div(x, 2.4))), 2))"
-ACTION_NAME: str = "action"
-#: DEAP registers the ephemeral class under this name; one name and one function everywhere.
-ERC_NAME: str = "erc"
 ERC_DECIMALS: int = 3
 
 #: ``search.division`` -> the primitive names the GP may use, in registration order (DEAP draws

@@ -33,7 +33,7 @@ def validate_config(cfg: RunConfig) -> None:
             ``training.device``, ``training.workers``) or the memory the run needs.
     """
     from symreward.backends.resources import check_resources
-    from symreward.envs.params import resolve_env
+    from symreward.envs import resolve_env
     from symreward.expr import ExprError, parse_expr
     from symreward.expr.pset import gp_pset
 
@@ -83,7 +83,7 @@ def _check_tree_limits(cfg: RunConfig) -> None:
 
 
 def _env_variant(cfg: RunConfig) -> str:
-    from symreward.envs.params import resolve_env
+    from symreward.envs import resolve_env
 
     return resolve_env(cfg.env)[0]
 
