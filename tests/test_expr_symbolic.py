@@ -5,6 +5,8 @@ from __future__ import annotations
 import random
 import time
 
+import numpy as np
+import pytest
 import sympy
 from deap import gp
 from hypothesis import given, settings
@@ -21,6 +23,7 @@ from symreward.expr import (
     to_sympy,
     tree_text,
 )
+from symreward.expr.evaluate import evaluate_numpy
 from symreward.expr.symbolic import trees_agree
 
 
@@ -104,3 +107,47 @@ def test_simplify_random_trees_gives_consistent_results(seed):
         simple = parse_expr(info.simplified)
         assert simple == parse_expr(info.simplified_prefix)
         assert trees_agree(simple, tree, ["x", "v", "theta", "omega"])
+
+
+# Regression (Hypothesis seed 433): sympy rewrites 1 / a**b as a**-b, which is false where the
+# protected pow saturates (small |a|, large |b|); the probes used to depend on the variable list,
+# so simplify_tree's check (variables of the tree) and trees_agree over all four disagreed.
+_SATURATING_POW_TREES = [
+    "div(omega, mul(abs(x), pow(v, omega)))",
+    "div(1, pow(v, omega))",
+    "div(pow(x, v), pow(x, omega))",
+    "mul(pow(v, omega), pow(v, x))",
+]
+_CARTPOLE = ["x", "v", "theta", "omega"]
+
+
+@pytest.mark.parametrize("prefix", _SATURATING_POW_TREES)
+def test_simplified_text_agrees_with_tree_on_any_variable_list(prefix):
+    tree = parse_expr(prefix)
+    info = simplify_tree(tree, timeout_s=10.0)
+    if info.status == "ok":
+        simple = parse_expr(info.simplified)
+        for names in (_CARTPOLE, _CARTPOLE[::-1], ["omega", "x", "v"]):
+            assert trees_agree(simple, tree, names), (info.simplified, names)
+
+
+def test_saturating_pow_rewrite_is_not_reported_as_agreeing():
+    tree = parse_expr("div(omega, mul(abs(x), pow(v, omega)))")
+    rewritten = parse_expr("omega * v ** -omega / abs(x)")
+    # v ** omega saturates at MAX_ABS here, v ** -omega does not: the two really differ
+    states = np.array([[0.4037, 0.0087, 0.0, -3.06]])
+    assert not np.isclose(evaluate_numpy(tree, states), evaluate_numpy(rewritten, states), rtol=1e-3)
+    assert not trees_agree(tree, rewritten, _CARTPOLE)
+    info = simplify_tree(tree, timeout_s=10.0)
+    assert info.status == "disagrees" and info.simplified is None
+
+
+def test_probe_values_of_a_variable_do_not_depend_on_the_variable_list():
+    from symreward.expr.symbolic import probe_states
+
+    full, actions_full = probe_states(_CARTPOLE)
+    some, actions_some = probe_states(["omega", "x", "v", "action"])
+    for j, name in enumerate(["omega", "x", "v"]):
+        np.testing.assert_array_equal(some[:, j], full[:, _CARTPOLE.index(name)])
+    np.testing.assert_array_equal(actions_some, actions_full)
+    assert len({full[:, j].tobytes() for j in range(4)}) == 4  # columns differ from one another

@@ -13,6 +13,7 @@ sympy is imported inside functions so ``import symreward.expr`` stays light.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import select
@@ -42,6 +43,8 @@ PROBE_SEED: int = 20_260_101
 #: Half-widths of the uniform probe ranges (CartPole termination bounds, typical velocities).
 PROBE_SCALE: Mapping[str, float] = MappingProxyType({"x": 2.4, "v": 3.0, "theta": 0.2095, "omega": 3.5})
 DEFAULT_SCALE: float = 2.0
+#: log10 of the smallest probe magnitude, relative to the variable's scale
+SMALL_DECADES: float = -6.0
 RTOL: float = 1e-6
 ATOL: float = 1e-9
 #: name of the sympy symbol standing for adiv's EPS (sympy prints it as \\varepsilon)
@@ -308,17 +311,47 @@ def _run_subprocess(prefix: str, variables: list[str], timeout_s: float) -> dict
         return {"status": "error", "detail": done.stderr[-500:]}
 
 
+def _name_rng(name: str) -> np.random.Generator:
+    """A generator seeded by (PROBE_SEED, ``name``) only: sha256, not ``hash()``, which is salted."""
+    digest = hashlib.sha256(name.encode("utf-8")).digest()
+    words = [int.from_bytes(digest[i:i + 4], "little") for i in range(0, 16, 4)]
+    return np.random.default_rng([PROBE_SEED, *words])
+
+
+def _probe_column(name: str, n: int) -> np.ndarray:
+    """(n,) probe values of one variable: uniform on +-scale, except on a name-chosen half of the
+    rows, where the magnitude is log-uniform in [10**SMALL_DECADES * scale, scale].
+
+    The small magnitudes reach the regions where the protected operators saturate (``div`` by
+    almost 0, ``pow`` of a small base with a negative exponent), where sympy's identities such as
+    ``1 / a**b == a**-b`` stop holding; uniform probes alone almost never get there.
+    """
+    rng = _name_rng(name)
+    scale = PROBE_SCALE.get(name, DEFAULT_SCALE)
+    uniform = rng.uniform(-1.0, 1.0, n)
+    small = np.sign(uniform) * 10.0 ** rng.uniform(SMALL_DECADES, 0.0, n)
+    return np.where(rng.random(n) < 0.5, small, uniform) * scale
+
+
 def probe_states(variables: Sequence[str], *, n: int = N_PROBES) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed probe set: states (n, len(state vars)) uniform per variable, actions (n,) in {0, 1}."""
-    rng = np.random.default_rng(PROBE_SEED)
+    """Fixed probe set: states (n, len(state vars)) (see :func:`_probe_column`), actions (n,)
+    in {0, 1}.
+
+    Each column is a function of its variable's name (and ``n``) alone, so a variable takes the
+    same probe values whichever other variables are listed and in whatever order: agreement of
+    two trees does not depend on the variable list, as long as it covers the variables they use.
+    """
     names = [v for v in variables if v != ACTION_NAME]
-    cols = [rng.uniform(-1.0, 1.0, n) * PROBE_SCALE.get(v, DEFAULT_SCALE) for v in names]
+    cols = [_probe_column(v, n) for v in names]
     states = np.stack(cols, axis=1) if cols else np.zeros((n, 0))
-    return states, rng.integers(0, 2, n).astype(np.float64)
+    return states, _name_rng(ACTION_NAME).integers(0, 2, n).astype(np.float64)
 
 
 def trees_agree(a: Sequence[object], b: Sequence[object], variables: Sequence[str]) -> bool:
-    """Whether two trees give the same outputs (rtol 1e-6) on the probe states."""
+    """Whether two trees give the same outputs (rtol 1e-6, atol 1e-9) on the probe states.
+
+    ``variables`` must cover the variables of both trees; any such list gives the same answer.
+    """
     pset = _pset_for(variables)
     states, actions = probe_states(variables)
     ya = evaluate_numpy(a, states, actions, pset=pset)
@@ -347,11 +380,19 @@ def simplify_tree(tree: Sequence[object], *, timeout_s: float = 2.0) -> Simplifi
         return fallback("timeout")
     if reply.get("status") != "ok":
         return fallback(str(reply.get("status", "error")))
+    pset = _pset_for(variables)
     try:
-        simple = parse_expr(reply["prefix"], _pset_for(variables))
+        simple = parse_expr(reply["prefix"], pset)
     except ExprError:
         return fallback("unsupported")
+    text = to_infix(simple)
+    # what is reported is the text, so the text's own reading must be the tree that was checked
+    try:
+        if parse_expr(text, pset) != simple:
+            return fallback("error")
+    except ExprError:
+        return fallback("error")
     if not trees_agree(tree, simple, variables):
         return fallback("disagrees")
-    return SimplifiedExpr(**base, simplified=to_infix(simple), latex=str(reply["latex"]), agrees=True,
+    return SimplifiedExpr(**base, simplified=text, latex=str(reply["latex"]), agrees=True,
                           simplified_prefix=to_prefix(simple), status="ok")
