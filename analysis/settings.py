@@ -24,8 +24,10 @@ def _flat(config: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-#: Config keys that differ between groups without being the setting compared.
-_NOT_SETTINGS = ("group", "seed", "runs", "label", "name", "ray_address", "backend", "workers")
+#: Last parts of config keys that differ between groups without being the setting compared
+#: (matched whole: ``name`` must not hide ``tournament``).
+_NOT_SETTINGS = frozenset({"group", "seed", "seed_base", "runs", "label", "name", "ray_address",
+                           "backend", "workers"})
 
 
 def parameter_labels(store: Store, labels: list[str]) -> dict[str, str]:
@@ -41,7 +43,7 @@ def parameter_labels(store: Store, labels: list[str]) -> dict[str, str]:
         configs[g] = _flat(rows["config"].iloc[0]) if len(rows) else {}
     keys = sorted({k for c in configs.values() for k in c})
     differing = [k for k in keys
-                 if not any(part in k.split(".")[-1] for part in _NOT_SETTINGS)
+                 if k.split(".")[-1] not in _NOT_SETTINGS
                  and len({repr(c.get(k)) for c in configs.values()}) > 1]
     if not differing or len(differing) > 3:
         return {g: g for g in labels}
