@@ -22,9 +22,9 @@ b_ppo() {  # B, PPO half, at the thesis's scale: each search 20 runs x 500 x 15 
   # 76 min, the arms 4 min (both cores, with other jobs on them).
   symreward experiment run B --algo ppo --db "$DIR/b.db" --set training.backend=processes --resume
 }
-b_dqn() {  # B, DQN half: searches at --scale 0.05 (20 runs x 25 x 15 each; scale 1 would take
-  # about 8 h here), final trainings at full size (20 seeds x 500k). One core.
-  symreward experiment run B --algo dqn --db "$DIR/b_dqn.db" --scale 0.05 --final-seeds 20 \
+b_dqn() {  # B, DQN half: searches at --scale 0.02 (20 runs x 10 x 15 each; scale 1 would take
+  # about 16 core-hours here), final trainings at full size (20 seeds x 500k). 67 min, one core.
+  symreward experiment run B --algo dqn --db "$DIR/b_dqn.db" --scale 0.02 --final-seeds 20 \
     --final-steps 500000 --resume
 }
 c_evolved() {  # C with B's best evolved PPO function: 8 envs x 3 arms x 20 seeds x 500k. 8.2 min, one core.
@@ -33,21 +33,25 @@ c_evolved() {  # C with B's best evolved PPO function: 8 envs x 3 arms x 20 seed
 c_thesis() {  # C with the thesis's function, the same design. 8.7 min, one core.
   symreward experiment run C --db "$DIR/c_thesis.db" --expr "$THESIS" --resume
 }
-a() {  # A1-A4 at --scale 0.03 (10 runs per configuration, equal budgets within each experiment);
-  # two stores so that the two halves can run side by side, one per core
-  for name in A1 A2; do symreward experiment run "$name" --db "$DIR/a12.db" --scale 0.03 --resume; done
-  for name in A3 A4; do symreward experiment run "$name" --db "$DIR/a34.db" --scale 0.03 --resume; done
+a() {  # A1-A4 at --scale 0.04 (10 runs per configuration, equal budgets within each experiment:
+  # A1 10 x 30, 12 x 25, 20 x 15; A2-A4 20 x 15). About 4 min per experiment, one core.
+  for name in A1 A2 A3 A4; do
+    symreward experiment run "$name" --db "$DIR/a.db" --scale 0.04 --resume
+  done
 }
 d_ppo() {  # D's PPO cells at scale 1: per env an evolution and a random search (10 runs x 100 x 10),
-  # eight arms x 20 seeds x 1M steps
+  # eight arms x 20 seeds x 1M steps. 50 min, one core (the test suite ran beside it for 13 min).
   symreward experiment run D --algo ppo --db "$DIR/d_ppo.db" --resume
 }
 d_dqn() {  # D's DQN cells at --scale 0.05 (10 runs x 5 x 10 per search), final trainings at the
-  # Zoo's budgets on 20 seeds (one store per env, so each keeps its own budget)
+  # Zoo's budgets on 20 seeds (one store per env, so each keeps its own budget). MountainCar 34 min,
+  # one core
   symreward experiment run D --algo dqn --env MountainCar-v0 --db "$DIR/d_dqn_mc.db" --scale 0.05 \
     --final-seeds 20 --final-steps 120000 --resume
+  # Acrobot's DQN cell ran smaller still, for the session's time: 3 runs per search (--set runs=3,
+  # which moves its run seeds to 108-113) and arms on 10 seeds (42-51)
   symreward experiment run D --algo dqn --env Acrobot-v1 --db "$DIR/d_dqn_ac.db" --scale 0.05 \
-    --final-seeds 20 --final-steps 100000 --resume
+    --final-seeds 10 --final-steps 100000 --set runs=3 --resume
 }
 measurements() {  # the Measurements section: B at scale 0.1 and C with all three metrics and the
   # constant controls (artifacts/bc_metrics), then V at its default size (artifacts/v)
@@ -59,7 +63,7 @@ measurements() {  # the Measurements section: B at scale 0.1 and C with all thre
   python artifacts/measurements_table.py > "$OUT/measurements.txt"
 }
 analyze() {
-  for s in b:b_ppo b_dqn:b_dqn c_evolved:c_evolved c_thesis:c_thesis a12:a12 a34:a34 d_ppo:d_ppo \
+  for s in b:b_ppo b_dqn:b_dqn c_evolved:c_evolved c_thesis:c_thesis a:a d_ppo:d_ppo \
            d_dqn_mc:d_dqn_mc d_dqn_ac:d_dqn_ac; do
     export_store "${s%%:*}" "${s#*:}"
   done

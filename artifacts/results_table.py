@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 #: Artifact dirs, in print order.
-DIRS: tuple[str, ...] = ("b_ppo", "b_dqn", "c_evolved", "c_thesis", "a12", "a34",
+DIRS: tuple[str, ...] = ("b_ppo", "b_dqn", "c_evolved", "c_thesis", "a",
                          "d_ppo", "d_dqn_mc", "d_dqn_ac")
 
 #: Arm pairs compared besides every arm against its family's ``none`` arm.
