@@ -11,6 +11,7 @@ from typing import Any
 from collections.abc import Mapping
 
 from symreward.analysis.load import Store
+from symreward.config import EXECUTION_KEYS
 
 
 def _flat(config: Any, prefix: str = "") -> dict[str, Any]:
@@ -25,7 +26,8 @@ def _flat(config: Any, prefix: str = "") -> dict[str, Any]:
 
 
 #: Last parts of config keys that differ between groups without being the setting compared
-#: (matched whole: ``name`` must not hide ``tournament``).
+#: (matched whole: ``name`` must not hide ``tournament``); the keys that change only how a run
+#: executes (``symreward.config.EXECUTION_KEYS``: workers, batch sizes, ...) are left out too.
 _NOT_SETTINGS = frozenset({"group", "seed", "seed_base", "runs", "label", "name", "ray_address",
                            "backend", "workers"})
 
@@ -43,7 +45,7 @@ def parameter_labels(store: Store, labels: list[str]) -> dict[str, str]:
         configs[g] = _flat(rows["config"].iloc[0]) if len(rows) else {}
     keys = sorted({k for c in configs.values() for k in c})
     differing = [k for k in keys
-                 if k.split(".")[-1] not in _NOT_SETTINGS
+                 if k.split(".")[-1] not in _NOT_SETTINGS and k not in EXECUTION_KEYS
                  and len({repr(c.get(k)) for c in configs.values()}) > 1]
     if not differing or len(differing) > 3:
         return {g: g for g in labels}

@@ -104,6 +104,7 @@ def test_gym_prefix_takes_names_for_a_built_in_id() -> None:
     (["pos", "v-1"], r"'v-1' is not a name"),
     (["pos", "vélo"], r"'vélo' is not a name"),
     (["class", "vel"], r"'class' is not a name"),
+    (["ARG1", "o1"], r"'ARG1' is reserved"),  # would collide with DEAP's placeholder of column 1
 ])
 def test_bad_names_are_one_line_errors(names: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match="'env_variables': .*" + message) as info:

@@ -30,3 +30,10 @@ def test_seeds_groups_and_backends_are_not_settings() -> None:
                              "search": {"mutation": 0.3}}})
     assert parameter_labels(store, ["A2-0", "A2-1"]) == {"A2-0": "mutation = 0.2",
                                                         "A2-1": "mutation = 0.3"}
+
+
+def test_execution_keys_are_not_settings() -> None:
+    store = _store({"A3-0": {"training": {"workers_force": False}, "search": {"crossover": 0.3}},
+                    "A3-1": {"training": {"workers_force": True}, "search": {"crossover": 0.5}}})
+    assert parameter_labels(store, ["A3-0", "A3-1"]) == {"A3-0": "crossover = 0.3",
+                                                        "A3-1": "crossover = 0.5"}

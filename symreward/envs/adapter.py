@@ -251,6 +251,9 @@ def gym_spec(gym_id: str) -> Any:
     )
 
 
+_DEAP_ARGUMENT = re.compile(r"ARG[0-9]+")
+
+
 def default_variables(n: int) -> tuple[str, ...]:
     """The variables of an adapted environment with ``n`` observation columns: ``o0 .. o{n-1}``."""
     return tuple(f"o{i}" for i in range(n))
@@ -267,6 +270,10 @@ def _name_problem(name: object, taken: set[str]) -> str | None:
         return "is the name of a function or terminal of the expression language"
     if name in CONSTANT_SPELLINGS:
         return "reads as a constant"
+    if _DEAP_ARGUMENT.fullmatch(name):
+        # DEAP names a set's arguments ARG0, ARG1, ... before renaming them one by one, so such a
+        # name would collide with another column's placeholder and point at the wrong column
+        return "is reserved (DEAP's argument placeholders ARG0, ARG1, ...)"
     if name in taken:
         return "is given twice"
     return None
