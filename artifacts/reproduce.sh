@@ -49,7 +49,7 @@ d_dqn() {  # D's DQN cells at --scale 0.05 (10 runs x 5 x 10 per search), final 
   symreward experiment run D --algo dqn --env MountainCar-v0 --db "$DIR/d_dqn_mc.db" --scale 0.05 \
     --final-seeds 20 --final-steps 120000 --resume
   # Acrobot's DQN cell ran smaller still, for the session's time: 3 runs per search (--set runs=3,
-  # which moves its run seeds to 108-113) and arms on 10 seeds (42-51)
+  # which moves its run seeds to 108-113) and arms on 10 seeds (42-51). 54 min, one core.
   symreward experiment run D --algo dqn --env Acrobot-v1 --db "$DIR/d_dqn_ac.db" --scale 0.05 \
     --final-seeds 10 --final-steps 100000 --set runs=3 --resume
 }
