@@ -22,7 +22,7 @@ from symreward.envs import spec as spec_module
 from symreward.envs.spec import env_spec
 from symreward.expr import ExprError, parse_expr
 from symreward.expr.pset import gp_pset
-from test_envs_adapter import TOY_ID, ToyTrack, invoke
+from test_envs_adapter import TOY_ID, ToyTrack, evolve_tiny
 
 #: ToyTrack under an id of its own, so the names given here never meet the o0, o1 of TOY_ID
 NAMED_ID = "SymrewardToyNamed-v0"
@@ -33,8 +33,10 @@ if NAMED_ID not in gymnasium.registry:
 
 @pytest.fixture(autouse=True)
 def _own_registry() -> Iterator[None]:
-    """Each test starts and ends with the process's registered specs as they were."""
+    """Each test starts with no registered specs (another test's analysis of a stored adapted
+    run registers one process-wide) and ends with the process's registered specs as they were."""
     saved = dict(spec_module._STORED)
+    spec_module._STORED.clear()
     yield
     spec_module._STORED.clear()
     spec_module._STORED.update(saved)
@@ -163,12 +165,8 @@ def test_a_stored_config_with_names_reads_back_as_data(monkeypatch: pytest.Monke
 
 def test_evolve_with_named_variables(tmp_path: Path) -> None:
     db = tmp_path / "named.db"
-    res = invoke("evolve", "--quick", "--env", NAMED_ID, "--db", str(db),
-                 "--set", 'env_variables=["pos","vel"]', "--set", 'search.seed_exprs=["pos * vel"]',
-                 "--set", "search.population=4", "--set", "search.generations=1",
-                 "--set", "training.phases=2", "--set", "training.ppo.num_envs=4",
-                 "--set", "training.ppo.num_steps=16", "--set", "training.ppo.num_minibatches=2",
-                 "--backend", "inprocess")
+    res = evolve_tiny(NAMED_ID, db, "--set", 'env_variables=["pos","vel"]',
+                      "--set", 'search.seed_exprs=["pos * vel"]', generations=1)
     assert res.exit_code == 0, res.output
     conn = sqlite3.connect(db)
     (config_json,), = conn.execute("SELECT config_json FROM runs").fetchall()

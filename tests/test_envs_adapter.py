@@ -71,6 +71,20 @@ def invoke(*args: str) -> Any:
     return CliRunner().invoke(main, list(args))
 
 
+#: The smallest ``evolve --quick`` on an adapted env: 4-agent PPO phases of 16 steps.
+TINY_EVOLVE: tuple[str, ...] = (
+    "--set", "search.population=4", "--set", "training.phases=2", "--set", "training.ppo.num_envs=4",
+    "--set", "training.ppo.num_steps=16", "--set", "training.ppo.num_minibatches=2",
+    "--backend", "inprocess")
+
+
+def evolve_tiny(env_id: str, db: Path, *extra: str, generations: int = 2) -> Any:
+    """``symreward evolve --quick`` on ``env_id`` into ``db`` at :data:`TINY_EVOLVE`'s size
+    (``extra``: more options, e.g. ``--set`` items)."""
+    return invoke("evolve", "--quick", "--env", env_id, "--db", str(db), *TINY_EVOLVE,
+                  "--set", f"search.generations={generations}", *extra)
+
+
 def test_spec_from_the_environment() -> None:
     spec = env_spec(TOY_ID)
     assert spec is env_spec(f"gym:{TOY_ID}") is gym_spec(TOY_ID)
@@ -88,11 +102,7 @@ def test_spec_from_the_environment() -> None:
 
 def test_evolve_quick_on_a_custom_environment(tmp_path: Path) -> None:
     db = tmp_path / "toy.db"
-    res = invoke("evolve", "--quick", "--env", TOY_ID, "--db", str(db),
-                 "--set", "search.population=4", "--set", "search.generations=2",
-                 "--set", "training.phases=2", "--set", "training.ppo.num_envs=4",
-                 "--set", "training.ppo.num_steps=16", "--set", "training.ppo.num_minibatches=2",
-                 "--backend", "inprocess")
+    res = evolve_tiny(TOY_ID, db)
     assert res.exit_code == 0, res.output
     conn = sqlite3.connect(db)
     (env, config_json), = conn.execute("SELECT env, config_json FROM runs").fetchall()

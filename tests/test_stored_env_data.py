@@ -13,22 +13,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from click.testing import CliRunner
 
-from cli import main
 from symreward.config import (LEGACY_VALUES, ConfigError, EnvRecord, _build, from_dict,
                               with_legacy_values)
 from symreward.envs.spec import CARTPOLE, ENV_SPECS
 
 # registers the custom gymnasium environment SymrewardToyTrack-v0 (reward: +1 on reaching
 # x >= 1, -0.01 per other step; 40-step limit)
-from tests.test_envs_adapter import TOY_ID
+from tests.test_envs_adapter import TOY_ID, evolve_tiny, invoke
 
 EVIL = "symreward_evil_marker_mod"
-
-
-def invoke(*args: str) -> Any:
-    return CliRunner().invoke(main, list(args))
 
 
 def test_cartpole_record_has_one_source() -> None:
@@ -49,11 +43,7 @@ def test_unknown_env_is_an_error_not_cartpoles_record() -> None:
 def toy_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A store of one tiny evolve on the custom gymnasium environment (through the adapter)."""
     db = tmp_path_factory.mktemp("toy") / "toy.db"
-    res = invoke("evolve", "--quick", "--env", TOY_ID, "--db", str(db),
-                 "--set", "search.population=4", "--set", "search.generations=2",
-                 "--set", "training.phases=2", "--set", "training.ppo.num_envs=4",
-                 "--set", "training.ppo.num_steps=16", "--set", "training.ppo.num_minibatches=2",
-                 "--backend", "inprocess")
+    res = evolve_tiny(TOY_ID, db)
     assert res.exit_code == 0, res.output
     return db
 
