@@ -54,17 +54,27 @@ def test_json_carries_the_whole_machine_figure_as_numbers(spread):
     assert all(isinstance(machine[k], float) for k in ("load_average_start", "load_average_end"))
 
 
-def test_json_carries_the_bf16_ceiling_beside_the_fp32_one(spread):
+def test_json_carries_the_bf16_ceiling_only_where_bf16_was_timed(spread):
+    from symreward.rl.bench import bf16_gemm_hardware
+
     c = spread["ceiling"]
-    assert isinstance(c["bf16_gemm_flops_per_s"], float) and c["bf16_gemm_flops_per_s"] > 0
-    assert c["bf16_gemm"].startswith("bf16 1024x1024 torch.mm")
-    assert len(c["bf16_gemm_timings_flops_per_s"]) == len(c["gemm_timings_flops_per_s"])
-    assert c["bf16_gemm_flops_per_s"] == max(c["bf16_gemm_timings_flops_per_s"])
+    assert spread["bf16"]["measured"] == bf16_gemm_hardware("cpu")[0]
     p = c["ppo"]
-    assert p["env_steps_per_s_bf16"] == pytest.approx(c["bf16_gemm_flops_per_s"] / p["flops_per_env_step"])
-    for row in spread["ppo"]:
-        assert row["fraction_of_bf16_ceiling"] == pytest.approx(
-            row["env_steps_per_s"] / p["env_steps_per_s_bf16"])
+    if spread["bf16"]["measured"]:
+        assert isinstance(c["bf16_gemm_flops_per_s"], float) and c["bf16_gemm_flops_per_s"] > 0
+        assert c["bf16_gemm"].startswith("bf16 1024x1024 torch.mm")
+        assert len(c["bf16_gemm_timings_flops_per_s"]) == len(c["gemm_timings_flops_per_s"])
+        assert c["bf16_gemm_flops_per_s"] == max(c["bf16_gemm_timings_flops_per_s"])
+        assert p["env_steps_per_s_bf16"] == pytest.approx(c["bf16_gemm_flops_per_s"]
+                                                          / p["flops_per_env_step"])
+        for row in spread["ppo"]:
+            assert row["fraction_of_bf16_ceiling"] == pytest.approx(
+                row["env_steps_per_s"] / p["env_steps_per_s_bf16"])
+    else:
+        assert c["bf16_gemm_flops_per_s"] is None and p["env_steps_per_s_bf16"] is None
+        assert c["bf16_gemm_timings_flops_per_s"] == []
+        assert c["bf16_gemm"].startswith("not measured: the CPU has no bf16 matrix instructions")
+        assert all("fraction_of_bf16_ceiling" not in row for row in spread["ppo"])
 
 
 def test_text_labels_both_figures_and_the_ceilings(spread):
@@ -75,11 +85,13 @@ def test_text_labels_both_figures_and_the_ceilings(spread):
     (row,) = [line for line in lines if "x one core" in line]
     assert "K=   3" in row and "2 processes: 2+1 agents" in row
     assert "one agent: nothing to spread" in text
-    assert "fp32 GEMM" in text and "bf16 matmul" in text and "of bf16 ceiling" in text
+    assert "fp32 GEMM" in text and "bf16 matmul" in text
+    assert ("of bf16 ceiling" in text) == spread["bf16"]["measured"]
     if spread["implementation"]["precision"] == "bf16":
         assert "compares it with the fp32 GEMM rate" in text
         assert "the bf16 matmul rate at the same shapes is the real limit" in text
     assert "load average (1 min):" in text
+    assert "interrupted" not in text
 
 
 def test_the_fp32_note_where_the_training_ran_fp32(spread):
@@ -94,6 +106,7 @@ def test_one_cpu_says_the_whole_machine_was_not_measured():
     assert "whole machine: not measured" in res.stdout
     assert "one core (this process, 1 torch thread):" in res.stdout
     assert "bf16 matmul" in res.stdout and "x one core" not in res.stdout
+    assert "interrupted" not in res.stdout
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,6 @@
 """``symreward bench``: training throughput on one core and on the whole machine, vs this
-machine's arithmetic ceilings (fp32 and bf16 GEMM rates)."""
+machine's arithmetic ceilings (the fp32 GEMM rate, and the bf16 one where the CPU has bf16
+hardware)."""
 
 from __future__ import annotations
 
@@ -59,9 +60,12 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
     """Measure PPO and DQN training throughput (env-steps/s summed over agents, updates included)
     on one core (this process, one torch thread) and on the whole machine (the same training,
     the K agents split over one worker process per usable CPU, aggregate env-steps/s); the fp32
-    and bf16 GEMM rates, FLOPs per env-step, and each one-core rate as a fraction of the
-    ceilings (GEMM rate / FLOPs per env-step). The GEMM rates are the best of timings taken
-    before every measurement and at the end (the machine's peak, whatever else it was doing).
+    GEMM rate (and the bf16 one where the CPU multiplies bf16 in hardware: AMX-BF16 or
+    AVX512-BF16; elsewhere bf16 is emulated and the default path is fp32), FLOPs per env-step,
+    and each one-core rate as a fraction of the ceilings (GEMM rate / FLOPs per env-step). The
+    GEMM rates are the best of short timing windows taken before every measurement and at the
+    end (the machine's peak, whatever else it was doing). Ctrl-C prints what was measured so
+    far (exit status 130).
     Then the periodic greedy evaluation's cost: training env-steps/s with it off and on, and the
     worst case (every evaluation episode lasting 500 steps) as a share of the training time.
     With ``--env`` another environment: the same report for it, and its one-core rates as a
@@ -101,9 +105,11 @@ def bench(as_json: bool, agents_text: str, steps: int | None, repeats: int, algo
                          "device": device, "load_average": _load_averages()}
     if as_json:
         click.echo(json.dumps(result))
-        return
-    for line in text_report(result, algos):
-        click.echo(line)
+    else:
+        for line in text_report(result, algos):
+            click.echo(line)
+    if result["interrupted"]:
+        raise SystemExit(130)  # what a shell reports for Ctrl-C, after printing the partial report
 
 
 def _load_averages() -> list[float] | None:
@@ -116,7 +122,7 @@ def _load_averages() -> list[float] | None:
 
 def text_report(result: dict[str, Any], algos: Sequence[str]) -> list[str]:
     """The lines ``symreward bench`` prints for ``result`` (:func:`symreward.rl.bench.run_bench`
-    with ``machine`` added)."""
+    with ``machine`` added), complete or cut short by Ctrl-C (``result["interrupted"]``)."""
     c = result["ceiling"]
     impl = result["implementation"]
     wm = result["whole_machine"]
@@ -125,33 +131,21 @@ def text_report(result: dict[str, Any], algos: Sequence[str]) -> list[str]:
              + (", AMX" if impl.get("amx") == "yes" else "")
              + (f" ({impl['why']})" if "why" in impl else "")
              + ("" if env == "CartPole" else f"; environment {env}")]
+    if result.get("interrupted"):
+        lines.append("interrupted (Ctrl-C): what was measured before it follows")
     lines.append("one core (this process, 1 torch thread):")
     for algo in algos:
         for row in result[algo]:
+            share = (f"{row['fraction_of_ceiling']:6.1%} of fp32 ceiling  " if c is not None
+                     else "")
             lines.append(f"{algo:>4}  K={row['agents']:>4}  {row['env_steps_per_s']:>11,.0f} env-steps/s  "
-                         f"{row['fraction_of_ceiling']:6.1%} of fp32 ceiling  (min {row['min']:,.0f}, "
-                         f"max {row['max']:,.0f}, {row['repeats']} runs)")
+                         f"{share}(min {row['min']:,.0f}, max {row['max']:,.0f}, "
+                         f"{row['repeats']} runs)")
+        if not result[algo]:
+            lines.append(f"{algo:>4}  not measured")
     lines += _cartpole_ratio_lines(result, algos, env)
     lines += _whole_machine_lines(result, algos, wm)
-    lines.append(f"ceiling (one core): fp32 GEMM {c['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['gemm']}); "
-                 f"bf16 matmul {c['bf16_gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['bf16_gemm']})")
-    if impl["precision"] == "bf16":
-        lines.append("note: the training ran its hidden matmuls in bf16"
-                     + (" on AMX tiles" if impl.get("amx") == "yes" else "")
-                     + ", but 'of fp32 ceiling' compares it with the fp32 GEMM rate; the bf16 "
-                       "matmul rate at the same shapes is the real limit for this path (the "
-                       "default): see 'of bf16 ceiling' below")
-    else:
-        lines.append("note: the training ran fp32 matmuls, so the fp32 GEMM rate is its limit; "
-                     "the bf16 rate is the limit of the default bf16 path")
-    for algo in algos:
-        a = c[algo]
-        best = max(result[algo], key=lambda r: r["env_steps_per_s"])
-        lines.append(f"{algo}: {a['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "
-                     f"{a['env_steps_per_s']:,.0f} env-steps/s at the fp32 GEMM rate, "
-                     f"{a['env_steps_per_s_bf16']:,.0f} at the bf16 matmul rate (best one-core "
-                     f"row, K={best['agents']}: {best['fraction_of_ceiling']:.1%} of fp32 ceiling, "
-                     f"{best['fraction_of_bf16_ceiling']:.1%} of bf16 ceiling)")
+    lines += _ceiling_lines(result, algos)
     for algo, e in result.get("eval_overhead", {}).items():
         lines.append(f"{algo} eval (K={e['agents']}, {e['episodes']} episodes every {e['every']:,} "
                      f"steps): {e['env_steps_per_s_off']:,.0f} env-steps/s off, "
@@ -166,6 +160,51 @@ def text_report(result: dict[str, Any], algos: Sequence[str]) -> list[str]:
     if load is not None and start is not None:
         lines.append(f"load average (1 min): {start:.2f} at the start, {load[0]:.2f} at the end "
                      f"({wm['usable_cpus']} usable CPUs; other jobs slow every figure)")
+    return lines
+
+
+def _ceiling_lines(result: dict[str, Any], algos: Sequence[str]) -> list[str]:
+    """The GEMM rates, which precision's rate limits the path that trained, and each
+    algorithm's ceiling with its best one-core row's share of it. The bf16 figures appear only
+    where the bf16 rate was measured (hardware bf16); elsewhere one line says why not."""
+    c = result["ceiling"]
+    if c is None:
+        return ["ceiling: not measured (interrupted before the first GEMM timing)"]
+    bf16 = c["bf16_gemm_flops_per_s"] is not None
+    impl = result["implementation"]
+    lines = [f"ceiling (one core): fp32 GEMM {c['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['gemm']}); "
+             + (f"bf16 matmul {c['bf16_gemm_flops_per_s'] / 1e9:.1f} GFLOP/s ({c['bf16_gemm']})"
+                if bf16 else f"bf16 matmul {c['bf16_gemm']}")]
+    if impl["precision"] == "bf16" and bf16:
+        lines.append("note: the training ran its hidden matmuls in bf16"
+                     + (" on AMX tiles" if impl.get("amx") == "yes" else "")
+                     + ", but 'of fp32 ceiling' compares it with the fp32 GEMM rate; the bf16 "
+                       "matmul rate at the same shapes is the real limit for this path (the "
+                       "default): see 'of bf16 ceiling' below")
+    elif impl["precision"] == "bf16":
+        lines.append("note: the training ran its hidden matmuls in bf16 without bf16 hardware "
+                     "(emulated, slower than fp32); 'of fp32 ceiling' is the only ceiling given")
+    elif bf16:
+        lines.append("note: the training ran fp32 matmuls, so the fp32 GEMM rate is its limit; "
+                     "the bf16 rate is the limit of the bf16 path (this CPU's default)")
+    else:
+        lines.append("note: the training ran fp32 matmuls, so the fp32 GEMM rate is its limit; "
+                     "fp32 is this machine's default path (no bf16 hardware)")
+    for algo in algos:
+        if not result[algo]:
+            continue
+        a = c[algo]
+        best = max(result[algo], key=lambda r: r["env_steps_per_s"])
+        text = (f"{algo}: {a['flops_per_env_step'] / 1e3:.1f} kFLOP per env-step -> ceiling "
+                f"{a['env_steps_per_s']:,.0f} env-steps/s at the fp32 GEMM rate")
+        if bf16:
+            text += (f", {a['env_steps_per_s_bf16']:,.0f} at the bf16 matmul rate (best one-core "
+                     f"row, K={best['agents']}: {best['fraction_of_ceiling']:.1%} of fp32 ceiling, "
+                     f"{best['fraction_of_bf16_ceiling']:.1%} of bf16 ceiling)")
+        else:
+            text += (f" (best one-core row, K={best['agents']}: "
+                     f"{best['fraction_of_ceiling']:.1%} of fp32 ceiling)")
+        lines.append(text)
     return lines
 
 

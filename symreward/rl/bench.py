@@ -11,35 +11,61 @@ from typing import Any
 
 import torch
 
+from symreward.provenance import cpu_has_bf16_matmul
 from symreward.rl.bench_parallel import machine_pool, processes_for
 from symreward.rl.bench_setup import bench_agents, bench_config
 from symreward.rl.config import DQNConfig, EvalConfig, PPOConfig
 from symreward.rl.flops import dqn_flops_per_step, ppo_flops_per_step
 
-__all__ = ["gemm_rate", "training_rate", "default_steps", "bench_config", "eval_overhead",
+__all__ = ["gemm_rate", "bf16_gemm_hardware", "training_rate", "default_steps", "bench_config", "eval_overhead",
            "full_length_eval_time", "bench_agents"]
 
 
-def gemm_rate(*, n: int = 1024, repeats: int = 7, iters: int = 10, device: str = "cpu",
+def gemm_rate(*, n: int = 1024, windows: int = 5, window_s: float = 0.05, device: str = "cpu",
               dtype: torch.dtype = torch.float32) -> float:
     """Peak GEMM rate (FLOP/s) of ``n x n @ n x n`` in ``dtype`` (fp32, or bf16: what the fused
-    kernels' AMX matmuls run in): the best of ``repeats`` timings of ``iters`` products each.
+    kernels' AMX matmuls run in): the best of ``windows`` timing windows, each running products
+    until ``window_s`` seconds have passed (at least one).
+
+    Bounded in time whatever the CPU: one warm-up product plus ``windows`` windows, each
+    ``window_s`` or one product long, whichever is longer (fp32 1024^3 takes ~25 ms on one
+    AVX2 core, so ~0.3 s in all). Call it in bf16 only where :func:`bf16_gemm_hardware` says
+    so: emulated bf16 is ~100x slower than fp32 (~2 s a product on AVX2).
 
     The best, not the median: on a shared machine other work only ever slows a timing down, so
     the fastest one is the closest to what the hardware can do (and the ceiling stays high)."""
+    if windows < 1 or window_s <= 0:
+        raise ValueError("gemm_rate needs windows >= 1 and window_s > 0")
     a = torch.randn(n, n, device=device).to(dtype)
     b = torch.randn(n, n, device=device).to(dtype)
     out = torch.empty(n, n, device=device, dtype=dtype)
     torch.mm(a, b, out=out)
     rates = []
-    for _ in range(repeats):
+    for _ in range(windows):
         _sync(device)
         t = time.perf_counter()
-        for _ in range(iters):
+        products, elapsed = 0, 0.0
+        while products == 0 or elapsed < window_s:
             torch.mm(a, b, out=out)
-        _sync(device)
-        rates.append(2.0 * n ** 3 * iters / (time.perf_counter() - t))
+            _sync(device)
+            products += 1
+            elapsed = time.perf_counter() - t
+        rates.append(2.0 * n ** 3 * products / elapsed)
     return max(rates)
+
+
+def bf16_gemm_hardware(device: str = "cpu") -> tuple[bool, str]:
+    """Whether ``device`` multiplies bf16 matrices in hardware, and why (one phrase): on the
+    CPU, AMX-BF16 or AVX512-BF16 (what precision "auto" resolves to bf16 for); on CUDA, what
+    torch reports. Without it bf16 matmuls are emulated, slower than fp32, and the fused
+    kernels' default path is fp32, so a bf16 ceiling would describe no path anyone runs."""
+    if str(device).startswith("cuda"):
+        ok = torch.cuda.is_bf16_supported()
+        return ok, "the GPU supports bf16" if ok else "the GPU does not support bf16"
+    if cpu_has_bf16_matmul():
+        return True, "the CPU has bf16 matrix instructions (AMX-BF16 or AVX512-BF16)"
+    return False, ("the CPU has no bf16 matrix instructions (AMX-BF16, AVX512-BF16): bf16 "
+                   "matmuls are emulated there and slower than fp32, so the default path is fp32")
 
 
 def _sync(device: str) -> None:
@@ -171,10 +197,11 @@ def flops_per_step(algo: str, env: str | None = None) -> dict[str, float]:
     return dqn_flops_per_step(DQNConfig(), **sizes)
 
 
-def _gemm_rates(device: str, repeats: int = 7) -> tuple[float, float]:
-    """One fp32 and one bf16 :func:`gemm_rate` timing, taken back to back."""
-    return (gemm_rate(device=device, repeats=repeats),
-            gemm_rate(device=device, repeats=repeats, dtype=torch.bfloat16))
+def _gemm_rates(device: str, bf16: bool) -> tuple[float, float | None]:
+    """One fp32 :func:`gemm_rate` timing and, where ``bf16`` (the hardware has it), one bf16
+    timing right after it (None otherwise)."""
+    return (gemm_rate(device=device),
+            gemm_rate(device=device, dtype=torch.bfloat16) if bf16 else None)
 
 
 def _median_row(rates: Sequence[float]) -> dict[str, Any]:
@@ -194,11 +221,12 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
               precision: str = "auto", implementation: str = "auto",
               eval_agents: int = 20, cpus: int | None = None,
               env: str | None = None) -> dict[str, Any]:
-    """Full benchmark: each (algo, K) ``repeats`` times (medians reported), with the fp32 and
-    bf16 GEMM rates measured before every row and once more at the end. The ceilings use the
-    best rates seen over the whole run, so a slow phase of a shared machine cannot lower them
-    (and raise the fractions); ``on_result`` gets each row as it is measured, without its
-    fractions.
+    """Full benchmark: each (algo, K) ``repeats`` times (medians reported), with the fp32 GEMM
+    rate (and the bf16 one, where the hardware multiplies bf16: :func:`bf16_gemm_hardware`)
+    measured before every row and once more at the end. The ceilings use the best rates seen
+    over the whole run, so a slow phase of a shared machine cannot lower them (and raise the
+    fractions); ``on_result`` gets each row as it is measured, without its fractions.
+    ``out["bf16"]`` says whether the bf16 rate was measured and why (``measured``, ``why``).
 
     Each row is the one-core figure (this process, one torch thread) and, on the CPU with
     ``cpus`` > 1 (default: the usable CPUs), the whole-machine figure under
@@ -215,7 +243,11 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     figure measured in the same run, each repeat right after the env's, with the same settings
     (``row["cartpole"]``, and ``row["ratio_to_cartpole"]`` of the medians), and the
     evaluation overhead, whose worst case uses a CartPole balancing policy, is skipped
-    (``out["eval_overhead"]`` absent). ``out["env"]`` names the environment."""
+    (``out["eval_overhead"]`` absent). ``out["env"]`` names the environment.
+
+    Ctrl-C (KeyboardInterrupt) stops the measuring and returns what was measured so far, with
+    ``out["interrupted"] = True``: the rows finished, the ceiling from the GEMM timings taken
+    (None if there were none) and no evaluation overhead."""
     from symreward.backends import usable_cpus
     from symreward.envs.spec import env_spec
 
@@ -226,51 +258,39 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     cpus = usable if cpus is None else cpus
     spread = cpus > 1 and str(device) == "cpu" and max(agents) > 1
     processes = processes_for(agents, cpus) if spread else 1
+    bf16, why = bf16_gemm_hardware(device)
     out: dict[str, Any] = {"env": "CartPole" if env is None else env,
+                           "bf16": {"measured": bf16, "why": why}, "interrupted": False,
                            "whole_machine": {"usable_cpus": usable, "cpus": cpus,
                                              "processes": processes,
                                              "load_average_start": _load_average()}}
-    gemms = [_gemm_rates(device)]
-    with contextlib.ExitStack() as stack:
-        pool = stack.enter_context(machine_pool(processes)) if spread else None
-        for algo in algos:
-            rows = []
-            for k in agents:
-                gemms.append(_gemm_rates(device, repeats=3))
-                n = steps if steps is not None else default_steps(algo, k)
-                opts = dict(precision=precision, implementation=implementation)
-                ones, wholes, shares, cartpole = [], [], [1], []
-                for _ in range(repeats):
-                    ones.append(training_rate(algo, k, n, device=device, env=env, **opts))
-                    if env is not None:
-                        cartpole.append(training_rate(algo, k, n, device=device, **opts))
-                    if pool is not None and k > 1:
-                        rate, shares = pool.training_rate(algo, k, n, env=env, **opts)
-                        wholes.append(rate)
-                row = {"agents": k, **_median_row(ones), "steps_per_agent": n}
-                if cartpole:
-                    row["cartpole"] = _median_row(cartpole)
-                    row["ratio_to_cartpole"] = (row["env_steps_per_s"]
-                                                / row["cartpole"]["env_steps_per_s"])
-                row["whole_machine"] = None
-                if wholes:
-                    whole = _median_row(wholes)
-                    whole.update(processes=len(shares), agents_per_process=shares,
-                                 speedup=whole["env_steps_per_s"] / row["env_steps_per_s"])
-                    row["whole_machine"] = whole
-                rows.append(row)
-                if on_result is not None:
-                    on_result(algo, row)
-            out[algo] = rows
-    gemms.append(_gemm_rates(device))
-    out["ceiling"] = _ceiling(gemms, device, algos, out, env)
-    if eval_agents > 0 and env is None:
-        out["eval_overhead"] = {
-            algo: eval_overhead(algo, eval_agents,
-                                steps if steps is not None else default_steps(algo, eval_agents),
-                                device=device, precision=precision,
-                                implementation=implementation, repeats=repeats)
-            for algo in algos}
+    out.update({algo: [] for algo in algos})
+    gemms: list[tuple[float, float | None]] = []
+    try:
+        gemms.append(_gemm_rates(device, bf16))
+        with contextlib.ExitStack() as stack:
+            pool = stack.enter_context(machine_pool(processes)) if spread else None
+            for algo in algos:
+                for k in agents:
+                    gemms.append(_gemm_rates(device, bf16))
+                    n = steps if steps is not None else default_steps(algo, k)
+                    row = _measure_row(algo, k, n, repeats, device=device, env=env, pool=pool,
+                                       precision=precision, implementation=implementation)
+                    out[algo].append(row)
+                    if on_result is not None:
+                        on_result(algo, row)
+        gemms.append(_gemm_rates(device, bf16))
+        if eval_agents > 0 and env is None:
+            out["eval_overhead"] = {
+                algo: eval_overhead(algo, eval_agents,
+                                    steps if steps is not None else default_steps(algo, eval_agents),
+                                    device=device, precision=precision,
+                                    implementation=implementation, repeats=repeats)
+                for algo in algos}
+    except KeyboardInterrupt:
+        out["interrupted"] = True
+        out.pop("eval_overhead", None)
+    out["ceiling"] = _ceiling(gemms, device, algos, out, env) if gemms else None
     from symreward.rl.fused import describe_implementation
 
     out["implementation"] = describe_implementation(device, precision, implementation, env=env)
@@ -278,26 +298,56 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     return out
 
 
-def _ceiling(gemms: Sequence[tuple[float, float]], device: str, algos: Sequence[str],
+def _measure_row(algo: str, k: int, n: int, repeats: int, *, device: str, env: str | None,
+                 pool: Any, precision: str, implementation: str) -> dict[str, Any]:
+    """One (algo, K) row of :func:`run_bench`: ``repeats`` one-core measurements, each followed
+    by CartPole's (``env`` other than CartPole) and the whole machine's (``pool``, K > 1)."""
+    opts = dict(precision=precision, implementation=implementation)
+    ones, wholes, shares, cartpole = [], [], [1], []
+    for _ in range(repeats):
+        ones.append(training_rate(algo, k, n, device=device, env=env, **opts))
+        if env is not None:
+            cartpole.append(training_rate(algo, k, n, device=device, **opts))
+        if pool is not None and k > 1:
+            rate, shares = pool.training_rate(algo, k, n, env=env, **opts)
+            wholes.append(rate)
+    row = {"agents": k, **_median_row(ones), "steps_per_agent": n}
+    if cartpole:
+        row["cartpole"] = _median_row(cartpole)
+        row["ratio_to_cartpole"] = row["env_steps_per_s"] / row["cartpole"]["env_steps_per_s"]
+    row["whole_machine"] = None
+    if wholes:
+        whole = _median_row(wholes)
+        whole.update(processes=len(shares), agents_per_process=shares,
+                     speedup=whole["env_steps_per_s"] / row["env_steps_per_s"])
+        row["whole_machine"] = whole
+    return row
+
+
+def _ceiling(gemms: Sequence[tuple[float, float | None]], device: str, algos: Sequence[str],
              out: dict[str, Any], env: str | None = None) -> dict[str, Any]:
-    """The ceilings from the best fp32 and bf16 GEMM timings, and each row's fractions of them
-    (written into the rows of ``out``)."""
+    """The ceilings from the best fp32 (and, where measured, bf16) GEMM timings, and each row's
+    fractions of them (written into the rows of ``out``). Without bf16 timings the bf16 keys
+    are None and the rows carry no ``fraction_of_bf16_ceiling``."""
     fp32 = [g[0] for g in gemms]
-    bf16 = [g[1] for g in gemms]
+    bf16 = [g[1] for g in gemms if g[1] is not None]
     where = "1 thread" if device == "cpu" else f"on {device}"
     best = f"best of {len(gemms)} timings over the run"
     ceiling: dict[str, Any] = {
         "gemm_flops_per_s": max(fp32), "gemm": f"fp32 1024x1024 torch.mm, {where}, {best}",
         "gemm_timings_flops_per_s": fp32,
-        "bf16_gemm_flops_per_s": max(bf16), "bf16_gemm": f"bf16 1024x1024 torch.mm, {where}, {best}",
+        "bf16_gemm_flops_per_s": max(bf16) if bf16 else None,
+        "bf16_gemm": (f"bf16 1024x1024 torch.mm, {where}, {best}" if bf16
+                      else f"not measured: {out['bf16']['why']}"),
         "bf16_gemm_timings_flops_per_s": bf16}
     for algo in algos:
         fl = flops_per_step(algo, env)
         ceiling[algo] = {"flops_per_env_step": fl["total"], "flops_breakdown": fl,
                          "env_steps_per_s": max(fp32) / fl["total"],
-                         "env_steps_per_s_bf16": max(bf16) / fl["total"]}
+                         "env_steps_per_s_bf16": max(bf16) / fl["total"] if bf16 else None}
         for row in out[algo]:
             row["fraction_of_ceiling"] = row["env_steps_per_s"] / ceiling[algo]["env_steps_per_s"]
-            row["fraction_of_bf16_ceiling"] = (row["env_steps_per_s"]
-                                               / ceiling[algo]["env_steps_per_s_bf16"])
+            if bf16:
+                row["fraction_of_bf16_ceiling"] = (row["env_steps_per_s"]
+                                                   / ceiling[algo]["env_steps_per_s_bf16"])
     return ceiling
