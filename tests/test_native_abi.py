@@ -170,7 +170,31 @@ def test_extra_build_flags_are_checked_and_get_a_library_of_their_own(monkeypatc
     assert build.extra_flags() == ("-fsanitize=address,undefined", "-mno-avx512f")
     assert build._cache_key(cc, build.extra_flags()) != build._cache_key(cc, ())
     for bad in ("-o /tmp/elsewhere.so", "-fPIC /tmp/evil.c", "-L/tmp -lhack",
-                "-Wl,/tmp/evil.o", "-fplugin=/tmp/evil.so", "-DX='unclosed"):
+                "-Wl,/tmp/evil.o", "-fplugin=/tmp/evil.so", "-DX='unclosed",
+                # a macro can turn a kernel into a constructor that runs system() at load
+                "-Dhidden1_fwd=__attribute__((constructor))evil", "-UNDEBUG",
+                "-fdump-final-insns=/tmp/written", "-include /etc/passwd", "@/tmp/opts",
+                "-B/tmp/tools", "-specs=/tmp/evil.specs", "-save-temps", "-I/tmp",
+                "-fprofile-generate=/tmp/p", "-Wa,-o/tmp/x", "-Wp,-DX", "-march=native;id"):
         monkeypatch.setenv(build.EXTRA_FLAGS_VAR, bad)
         with pytest.raises(RuntimeError, match=build.EXTRA_FLAGS_VAR):
             build.extra_flags()
+    # what users need stays allowed: levels, debug info, targets, ISA switches, sanitizers
+    good = ("-O2 -g -march=x86-64-v3 -mtune=znver3 -mno-avx512f -mno-amx-tile -mno-amx-bf16 "
+            "-mavx2 -mfma -fsanitize=address,undefined -fno-sanitize-recover=all "
+            "-fno-omit-frame-pointer -Wall -Werror -mprefer-vector-width=256")
+    monkeypatch.setenv(build.EXTRA_FLAGS_VAR, good)
+    assert build.extra_flags() == tuple(good.split())
+
+
+@pytest.mark.parametrize(("cpu_flags", "extras"), [
+    ("flags : fpu sse2 avx2 fma", ()),  # AMD Zen 3: no AVX-512, no AMX
+    ("flags : avx2 avx512f avx512bw", ("-mprefer-vector-width=512",)),
+    ("flags : avx512f amx_tile amx_bf16 amx_int8",
+     ("-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")),
+    ("flags : avx512f amx_tile", ("-mprefer-vector-width=512",)),  # tiles without bf16: unused
+    ("Features : fp asimd", ()),  # aarch64
+])
+def test_x86_extras_follow_the_cpu(cpu_flags, extras) -> None:
+    # the AMX code is compiled only where it can run: it takes most of kernels.c's build time
+    assert build._x86_extras(cpu_flags) == extras

@@ -6,19 +6,26 @@ The library is compiled on first use with ``-O3 -march=native`` into a per-user 
 (``$SYMREWARD_CACHE`` or ``~/.cache/symreward``, or ``$TMPDIR/symreward-<uid>`` where that cannot
 be created or written), keyed by the source, the flags, the compiler and this CPU's feature
 flags, so a cache shared between machines never hands one CPU another's build. Compiling takes a
-few seconds. Where no compiler is found or the build fails, :func:`load` returns None and the
-trainers fall back to their torch implementation. ``$SYMREWARD_NATIVE_CFLAGS`` adds compiler
-options (a sanitizer, fewer instruction sets) to a build of its own.
+few seconds (the AMX code is compiled only on a CPU with AMX tiles, where it can run). Where no
+compiler is found or the build fails, :func:`load` returns None and the trainers fall back to
+their torch implementation. ``$SYMREWARD_NATIVE_CFLAGS`` adds compiler options (a sanitizer,
+fewer instruction sets) to a build of its own; only options from an allow-list (optimisation,
+debug info, targets and instruction sets, sanitizers, warnings) are taken, never one that names a
+file, defines a macro or passes options to another tool.
 
 The key is computed from world-readable inputs, so anyone can compute the library's name: a file
 is loaded only because the cache vouches for it, never because of its name. Cache folders are
 created 0700, and a cache is used only where its folders and files belong to the current user
 and no one else can write them or a folder above them (root-owned and sticky folders such as
-``/tmp`` excepted); no symbolic link inside it is followed. Each build records the sha256 of its
-library beside it (``kernels-<key>.so.sha256``) and a cached library is loaded only if its bytes
-match, from the very file that was checked; a stale, truncated or corrupt one is rebuilt. Where
-the cache is not safe, the kernels are built into a private ``mkdtemp`` folder for this process
-instead, with one warning.
+``/tmp`` excepted); no symbolic link inside it is followed, and a link on the way to it is
+followed only where it belongs to the user or root (one that another user planted, say as
+``/tmp/symreward-<uid>``, is refused). Each build records the sha256 of its library beside it
+(``kernels-<key>.so.sha256``) and a cached library is loaded only if its bytes match, from the
+very file that was checked; a stale, truncated or corrupt one is rebuilt. Where the cache is not
+safe, the kernels are built into a private ``mkdtemp`` folder for this process instead, with one
+warning, and only in a folder that others cannot rename it out of (the temp dir where it is
+sticky or private, else ``/dev/shm``, ``/tmp`` or ``/var/tmp``), never in a world-writable one
+that is not sticky.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import errno
 import fcntl
 import hashlib
 import os
+import re
 import shlex
 import shutil
 import stat
@@ -57,17 +65,55 @@ SOURCES = {
     _HERE / "abi.c": ("-O2", "-std=c11", "-fPIC"),  # the struct layouts, for the ABI test
 }
 HEADERS = (_HERE / "common.h",)
-# x86 extras, tried first and dropped if the compiler rejects them (another architecture, an old
-# compiler): 512-bit vectors where the CPU has them, and the AMX intrinsics (that code only runs
-# where kernels.c's amx_enable() finds the CPU and the OS ready for it).
-OPTIONAL_FLAGS = {_HERE / "kernels.c": ("-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")}
+
+
+def _cpu_flags() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                return line
+    except OSError:
+        pass
+    import platform
+
+    return platform.machine() + platform.processor()
+
+
+def _x86_extras(cpu_flags: str) -> tuple[str, ...]:
+    """kernels.c's x86 extras for a CPU with ``cpu_flags`` (a /proc/cpuinfo flags line): 512-bit
+    vectors where it has AVX-512, and the AMX intrinsics only where it has AMX tiles (that code
+    runs only where kernels.c's amx_enable() finds the CPU and the OS ready, and compiling it
+    takes ~5x longer than the rest of kernels.c, for nothing on the CPUs most users have)."""
+    flags = set(cpu_flags.split())
+    extras = ["-mprefer-vector-width=512"] if "avx512f" in flags else []
+    if {"amx_tile", "amx_bf16"} <= flags:
+        extras += ["-mamx-tile", "-mamx-bf16"]
+    return tuple(extras)
+
+
+# Tried first and dropped if the compiler rejects them (another architecture, an old compiler).
+OPTIONAL_FLAGS = {_HERE / "kernels.c": _x86_extras(_cpu_flags())}
 # Flags added after all of the above to every compile and to the link, for builds made to be
 # checked (tests/test_native_sanitizers.py): "-fsanitize=address,undefined", or
 # "-mno-avx512f -mno-amx-tile -mno-amx-bf16" for the portable loops on a CPU with AVX-512. Part
 # of the cache key, so such a build never stands in for the normal one.
 EXTRA_FLAGS_VAR = "SYMREWARD_NATIVE_CFLAGS"
-_EXTRA_FLAG_PREFIXES = ("-f", "-m", "-O", "-g", "-D", "-U", "-W")
-_EXTRA_FLAG_REFUSED = ("-Wl,", "-Wa,", "-Wp,", "-fplugin")  # other tools' options, plugins
+# What the variable may carry: optimisation levels, debug info, target and instruction-set
+# choices, sanitizers and a few code-generation switches, each matched whole. Nothing that
+# names a file (-o, -fdump-*=PATH, -fplugin, @file), passes options to another tool (-Wl, -Wa,
+# -Wp), or changes what the C means (-D, -U, -include): those could compile or run arbitrary
+# code under the user's identity, as root where root trains.
+_EXTRA_FLAG_PATTERNS = tuple(re.compile(p) for p in (
+    r"-O[0-3sgz]?|-Ofast",
+    r"-g[0-3]?|-ggdb[0-3]?",
+    r"-m(arch|tune|cpu)=[A-Za-z0-9_.+-]+",
+    r"-mprefer-vector-width=(128|256|512|none)",
+    r"-m(no-)?[a-z0-9]+(-[a-z0-9]+)*",  # instruction sets: -mavx2, -mno-avx512f, -mno-amx-tile
+    r"-f(no-)?sanitize(-recover)?=[a-z,-]+|-f(no-)?sanitize-recover",
+    r"-f(no-)?(omit-frame-pointer|fast-math|tree-vectorize|unroll-loops|strict-aliasing"
+    r"|trapping-math|signed-zeros|finite-math-only|stack-protector(-strong|-all)?|PIC|pic)",
+    r"-W(no-)?[a-z0-9]+(-[a-z0-9]+)*(=[0-9]+)?",  # warnings (never -Wl, -Wa, -Wp: commas)
+))
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
@@ -93,18 +139,6 @@ def _fallback_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"symreward-{os.getuid()}"
 
 
-def _cpu_flags() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                return line
-    except OSError:
-        pass
-    import platform
-
-    return platform.machine() + platform.processor()
-
-
 def _compiler() -> str | None:
     for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if name and shutil.which(name):
@@ -126,16 +160,19 @@ def _run(cmd: list[str], cc: str, extra: tuple[str, ...] = ()) -> None:
 
 def extra_flags() -> tuple[str, ...]:
     """The compiler options in ``$SYMREWARD_NATIVE_CFLAGS`` (split as a shell would); raises
-    RuntimeError for a word that is not an option of the kinds allowed there."""
+    RuntimeError for a word that is not an option of the kinds allowed there (an allow-list:
+    see ``_EXTRA_FLAG_PATTERNS``)."""
     try:
         flags = tuple(shlex.split(os.environ.get(EXTRA_FLAGS_VAR, "")))
     except ValueError as exc:  # an unclosed quote
         raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {exc}") from None
     for flag in flags:
-        if not flag.startswith(_EXTRA_FLAG_PREFIXES) or flag.startswith(_EXTRA_FLAG_REFUSED):
-            raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {flag!r} is not allowed (only compiler "
-                               f"options starting with {', '.join(_EXTRA_FLAG_PREFIXES)}; not "
-                               f"{', '.join(_EXTRA_FLAG_REFUSED)})")
+        if not any(p.fullmatch(flag) for p in _EXTRA_FLAG_PATTERNS):
+            raise RuntimeError(f"{EXTRA_FLAGS_VAR}: {flag!r} is not allowed (only optimisation "
+                               "levels, -g, -march/-mtune, instruction-set switches such as "
+                               "-mno-avx512f, -fsanitize=..., -fno-omit-frame-pointer and "
+                               "warnings; nothing that names a file, defines a macro or passes "
+                               "options to another tool)")
     return flags
 
 
@@ -161,16 +198,58 @@ def _check_private(st: os.stat_result, path: Path) -> None:
         raise _Untrusted(f"{path} is writable by others (mode {stat.S_IMODE(st.st_mode):o})")
 
 
-def _check_ancestors(path: Path) -> None:
-    """Whoever can write a folder above the cache can swap the cache for their own: each must
-    belong to root or the current user and be writable by no one else, unless it is sticky
-    (like /tmp: others cannot rename or remove what is ours there)."""
-    for folder in path.parents:
-        st = os.stat(folder)  # ``path`` is resolved: no links left in it
-        if st.st_uid not in (0, os.geteuid()):
-            raise _Untrusted(f"{folder} belongs to uid {st.st_uid}, not to you or root")
-        if st.st_mode & _WRITABLE_BY_OTHERS and not st.st_mode & stat.S_ISVTX:
-            raise _Untrusted(f"{folder} is writable by others (mode {stat.S_IMODE(st.st_mode):o})")
+def _check_folder(folder: Path, st: os.stat_result) -> None:
+    """Whoever can write a folder above the cache can swap what is below it for their own:
+    ``folder`` (``st`` its stat) must belong to root or the current user and be writable by no
+    one else, unless it is sticky (like /tmp: others cannot rename or remove what is ours
+    there)."""
+    if st.st_uid not in (0, os.geteuid()):
+        raise _Untrusted(f"{folder} belongs to uid {st.st_uid}, not to you or root")
+    if st.st_mode & _WRITABLE_BY_OTHERS and not st.st_mode & stat.S_ISVTX:
+        raise _Untrusted(f"{folder} is writable by others (mode {stat.S_IMODE(st.st_mode):o})")
+
+
+def _resolve_trusted(path: Path) -> Path:
+    """``path`` made absolute with its symbolic links resolved, where every folder on the way
+    passes :func:`_check_folder` and every link belongs to the current user or root: a link
+    that someone else could have planted (in a sticky /tmp anyone can create one under a name
+    we use) is refused, never followed. Components that do not exist yet are kept as they are
+    (the caller creates them with ``mkdir``, which follows no link). Raises
+    :class:`_Untrusted`."""
+    pending = list(Path(os.path.abspath(path)).parts[1:])
+    here = Path("/")
+    _check_folder(here, os.stat(here))
+    links = 0
+    while pending:
+        name = pending.pop(0)
+        if name in ("", "."):
+            continue
+        if name == "..":
+            here = here.parent
+            continue
+        nxt = here / name
+        try:
+            st = os.lstat(nxt)
+        except FileNotFoundError:
+            return nxt.joinpath(*pending)
+        if stat.S_ISLNK(st.st_mode):
+            links += 1
+            if links > 40:
+                raise _Untrusted(f"{path}: too many levels of symbolic links")
+            if st.st_uid not in (0, os.geteuid()):
+                raise _Untrusted(f"{nxt} is a symbolic link of uid {st.st_uid}'s, not yours "
+                                 "or root's (it could point anywhere)")
+            target = Path(os.readlink(nxt))
+            if target.is_absolute():
+                here = Path("/")
+                pending[:0] = target.parts[1:]
+            else:
+                pending[:0] = target.parts
+            continue
+        if stat.S_ISDIR(st.st_mode):
+            _check_folder(nxt, st)
+        here = nxt
+    return here
 
 
 def _private_folder(path: Path) -> None:
@@ -186,11 +265,17 @@ def _private_folder(path: Path) -> None:
 
 def _cache_folder(root: Path) -> Path:
     """``root/native``, created and checked. Raises :class:`_Untrusted` for a folder someone else
-    could write, OSError where it cannot be created or written (a read-only home)."""
-    root = Path(os.path.abspath(root))
-    root.parent.mkdir(parents=True, exist_ok=True)
-    root = Path(os.path.realpath(root))  # a link the user set up is fine: its target is checked
-    _check_ancestors(root)
+    could write or a link someone else could have planted (:func:`_resolve_trusted`), OSError
+    where it cannot be created or written (a read-only home)."""
+    root = _resolve_trusted(root)  # a link the user set up is fine: its target is checked
+    for folder in reversed(root.parents[:-1]):  # the missing folders above it, created 0700
+        if not os.path.lexists(folder):
+            with contextlib.suppress(FileExistsError):
+                os.mkdir(folder, 0o700)
+            st = os.lstat(folder)  # what is there now: ours, or planted in between
+            if not stat.S_ISDIR(st.st_mode):
+                raise _Untrusted(f"{folder} is not a folder (a link or a file)")
+            _check_folder(folder, st)
     native = root / "native"
     for folder in (root, native):
         _private_folder(folder)
@@ -355,10 +440,39 @@ def _load_cached(cc: str, folder: Path, key: str, extra: tuple[str, ...]) -> cty
         os.close(fd)
 
 
+#: Where a private build may go, in this order; the first that :func:`_private_build_parent`
+#: accepts is used.
+PRIVATE_BUILD_PARENTS = ("/dev/shm", "/tmp", "/var/tmp")
+
+
+def _private_build_parent() -> Path:
+    """A folder to make a private build folder in: the first of the temp dir and
+    :data:`PRIVATE_BUILD_PARENTS` that is a folder whose every folder on the way (itself
+    included) passes :func:`_check_folder`. In a folder that others can write and that is not
+    sticky, anyone can rename our build folder away and put one of theirs, holding their object
+    files, under its name while the compiler runs; in a sticky one they cannot. Raises
+    RuntimeError where none qualifies."""
+    reasons = []
+    for candidate in dict.fromkeys((tempfile.gettempdir(), *PRIVATE_BUILD_PARENTS)):
+        try:
+            folder = _resolve_trusted(Path(candidate))
+            st = os.lstat(folder)
+            if not stat.S_ISDIR(st.st_mode):
+                raise _Untrusted(f"{folder} is not a folder")
+            _check_folder(folder, st)
+            return folder
+        except (_Untrusted, OSError) as exc:
+            reasons.append(str(exc))
+    raise RuntimeError("no safe folder for a private kernel build: " + "; ".join(reasons))
+
+
 def _load_private(cc: str, extra: tuple[str, ...]) -> ctypes.CDLL:
-    """Build the library into a fresh private folder, load it and remove the folder."""
-    folder = Path(tempfile.mkdtemp(prefix="symreward-native-"))
+    """Build the library into a fresh private folder (0700, made with ``mkdir``, in a parent
+    that no one else can rename it out of: :func:`_private_build_parent`), load it and remove
+    the folder."""
+    folder = Path(tempfile.mkdtemp(prefix="symreward-native-", dir=_private_build_parent()))
     try:
+        _check_private(os.lstat(folder), folder)
         built = _compile(cc, folder, extra)
         fd = _open_private(built)
         if fd is None:
