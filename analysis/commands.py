@@ -16,8 +16,18 @@ from collections.abc import Callable, Iterator
 import click
 
 from symreward.analysis.comparisons import DEFAULT_HOLM_FAMILY, HOLM_FAMILIES
+from symreward.analysis.options import REPORT_OPTIONS
 
 _DB = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+def _at_least(option: str) -> Any:
+    """The click type of report option ``option`` (:data:`analysis.options.REPORT_OPTIONS`,
+    the rules ``symreward.analyze`` checks too)."""
+    rule = REPORT_OPTIONS[option]
+    if rule.kind == "int":
+        return click.IntRange(min=None if rule.least is None else int(rule.least))
+    return click.FloatRange(min=rule.least)
 
 
 class CommandError(click.ClickException):
@@ -44,11 +54,12 @@ def _output_dir(directory: Path | None, option: str) -> None:
     """Create an output folder before the work, so that one that cannot exist is refused early."""
     if directory is None:
         return
+    from symreward.analysis.options import make_output_folder
+
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CommandError(f"{option} {directory}: cannot create the folder ({exc.strerror})"
-                           ) from None
+        make_output_folder(directory, option)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
 
 
 @contextlib.contextmanager
@@ -111,20 +122,20 @@ def _print_tables(frames: dict[str, Any]) -> None:
 @click.option("--figures", "figures_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Write PNG figures into this directory.")
 @click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON instead.")
-@click.option("--best", "n_best", type=click.IntRange(min=1), default=10, show_default=True,
+@click.option("--best", "n_best", type=_at_least("n_best"), default=10, show_default=True,
               help="Best distinct expressions to list.")
-@click.option("--clusters", "n_clusters", type=click.IntRange(min=1), default=5,
+@click.option("--clusters", "n_clusters", type=_at_least("n_clusters"), default=5,
               show_default=True, help="Clusters per clustering method.")
-@click.option("--cluster-max", type=click.IntRange(min=1), default=60, show_default=True,
+@click.option("--cluster-max", type=_at_least("cluster_max"), default=60, show_default=True,
               help="Best distinct expressions that are clustered (edit distance is quadratic).")
 @click.option("--simplify/--no-simplify", default=True, show_default=True,
               help="Simplify the expressions shown with sympy.")
-@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0.1), default=2.0,
+@click.option("--timeout", "timeout_s", type=_at_least("timeout_s"), default=2.0,
               show_default=True, help="Seconds sympy may spend simplifying one expression.")
 @click.option("--semantic/--no-semantic", default=True, show_default=True,
               help="Semantic diversity per generation (evaluates every distinct tree on the "
                    "probe states, about 1 ms each).")
-@click.option("--resamples", "n_resamples", type=click.IntRange(min=100), default=2000,
+@click.option("--resamples", "n_resamples", type=_at_least("n_resamples"), default=2000,
               show_default=True, help="Bootstrap resamples.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap seed.")
 def analyze(
@@ -157,14 +168,17 @@ def analyze(
         click.echo(json.dumps(report, indent=2, allow_nan=False))
         return
     info = report["store"]
-    click.echo(f"{info['path']}: {info['n_runs']} runs, {info['n_evaluations']} evaluations, "
-               f"{info['n_trainings']} trainings, groups: "
+    click.echo(f"{info['path']}: {_plural(info['n_runs'], 'run')}, "
+               f"{_plural(info['n_evaluations'], 'evaluation')}, "
+               f"{_plural(info['n_trainings'], 'training')}, groups: "
                + ", ".join(g["group"] for g in report["groups"]))
     _print_tables(tables(report))
+    if report.get("baseline", {}).get("note"):
+        click.echo(f"\nbaseline: {report['baseline']['note']}")
     for warning in report["warnings"]:
         click.echo(f"warning: {warning}", err=True)
     if files:
-        click.echo(f"\nwrote {len(files)} files:")
+        click.echo(f"\nwrote {_plural(len(files), 'file')}:")
         for f in files:
             click.echo(f"  {f}")
 
@@ -206,19 +220,28 @@ def inspect_cmd(
     infos = describe_many(list(best["expr"]) if len(best) else [], timeout_s=timeout_s,
                           simplify=simplify, env_of=env_of_exprs(selected))
     best = with_forms(best, timeout_s=timeout_s, simplify=simplify, infos=infos)
+    from symreward.analysis.baselines import no_shaping_ranks, zero_keys
+    from symreward.baselines import NO_BASELINE, describe, paired_baseline
+
     records = to_jsonable(best.to_dict(orient="records"))
     for r in records:
         r["weights"] = _fitness_weights(store, r.get("run_id"))
+        r["baseline"] = paired_baseline({k: r.get(k) for k in ("absolute", "relative",
+                                                               "relative_se", "seeds")})
+    no_shaping = to_jsonable(no_shaping_ranks(selected, zero_keys(store)))
+    note = (None if not records or any(r["baseline"] for r in records) else NO_BASELINE)
     if as_json:
         click.echo(json.dumps({"store": str(db), "run": run_id, "group": group,
-                               "n_evaluations": int(len(selected)), "best": records},
+                               "n_evaluations": int(len(selected)), "best": records,
+                               "no_shaping": no_shaping, "baseline_note": note},
                               indent=2, allow_nan=False))
         return
     if not records:
         click.echo(f"{db}: no evaluations" + (" match the selection" if len(store.evaluations)
                                               else " stored yet"))
         return
-    click.echo(f"{db}: {len(selected)} evaluations, best {len(records)} distinct expressions")
+    click.echo(f"{db}: {_plural(len(selected), 'evaluation')}, best "
+               f"{_plural(len(records), 'distinct expression')}")
     for r in records:
         parts = [f"{k} {r[k]:.4g}" + (" (weight 0: not in the fitness)"
                                       if r["weights"].get(k) == 0 else "")
@@ -239,10 +262,47 @@ def inspect_cmd(
         click.echo(f"    size {r['size']}, depth {r['depth']}; run {r['run_id']} "
                    f"(group {r['group_label']}), generation {r['generation']}, index {r['idx']}, "
                    f"operator {r['operator']}, parents {r['parents']}; "
-                   f"{r['n_evaluations']} evaluations of this key, first in generation "
+                   f"{_plural(r['n_evaluations'], 'evaluation')} of this key, first in generation "
                    f"{r['first_generation']}")
+        if r["baseline"]:
+            click.echo(f"    baseline:   {describe(r['baseline'])}")
         if r.get("error"):
             click.echo(f"    note: {r['error']}")
+    controls = store.controls
+    trained = bool(len(controls)) and bool(
+        ((controls["operator"] == "baseline")
+         & controls["run_id"].isin(selected["run_id"].unique())).any())
+    _echo_no_shaping(no_shaping, records, trained=trained)
+    if note:
+        click.echo(f"\nbaseline: {note}")
+
+
+def _echo_no_shaping(ranks: list[dict[str, Any]], records: list[dict[str, Any]], *,
+                     trained: bool) -> None:
+    """Where the no-shaping tree (0 and its equivalents by canonical key) ranks among the
+    distinct trees, or that the selection never evaluated it (``trained``: the unshaped
+    baseline was trained beside the generations, not as a member)."""
+    if not ranks:
+        click.echo("\nno shaping (the tree 0 or an equivalent): not evaluated as a member of "
+                   "this selection" + ("; the unshaped baseline was trained beside every "
+                                       "generation (the baseline lines above)" if trained else ""))
+        return
+    for z in ranks:
+        where = f" ({z['env']})" if len(ranks) > 1 else ""
+        shown = any(r.get("eval_id") == z["eval_id"] for r in records)
+        gain = f", gain {z['gain']:+.4g}" if z.get("gain") is not None else ""
+        if z.get("performance") is not None:
+            gain += f", performance {z['performance']:.4g}"
+        click.echo(f"\nno shaping{where} (the tree 0 or an equivalent, here {z['expr']}): rank "
+                   f"{z['rank']} of {z['of']} distinct trees, fitness {z['fitness']:.4g}{gain} "
+                   f"(run {z['run_id']}, group {z['group_label']}, generation "
+                   f"{z['generation']}); {_plural(z['above'], 'distinct tree')} scored higher"
+                   + ("" if shown else ", so it is not among those listed"))
+
+
+def _plural(n: int, noun: str) -> str:
+    """``"1 distinct tree"``, ``"3 distinct trees"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 #: The fitness weights (run config ``fitness.lambda_<component>``) of the penalty components.

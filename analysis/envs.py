@@ -57,7 +57,8 @@ def spec_of_config(config: Any, *, env: str | None = None, where: str = "run") -
     if record["id"] != spec.gym_id:
         raise AnalysisError(f"{where}: config env_spec names {record['id']!r}, but the run's "
                             f"environment {spec.name} is {spec.gym_id!r}")
-    if list(record.get("variables", spec.variables)) != list(spec.variables):
+    variables = record.get("variables", list(spec.variables))
+    if not isinstance(variables, list) or variables != list(spec.variables):
         raise AnalysisError(f"{where}: config env_spec of {spec.gym_id} lists variables "
                             f"{record.get('variables')!r}, expected {list(spec.variables)}")
     return spec

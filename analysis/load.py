@@ -30,15 +30,19 @@ from pandas.api.types import infer_dtype
 
 from symreward.analysis.envs import spec_named, spec_of_config
 from symreward.analysis.errors import AnalysisError
+from symreward.store import BASELINE, RESCORE
+from symreward.store import OPERATORS as STORE_OPERATORS
 
 APP = "symreward"
 SUPPORTED_SCHEMA_VERSIONS = ("1",)
 
-#: What each column the analysis reads must hold, per table. Scalars: ``int``, ``real`` (a finite
-#: number below REAL_LIMIT in magnitude) and ``text``, with a trailing ``?`` where NULL is
-#: allowed. JSON text: ``ids`` (a list of 64-bit integers, decoded to a list), ``steps`` (the
-#: same, decoded to an int64 array), ``object`` (any JSON object) and ``scores`` (an object of
-#: numbers as ``real``).
+#: What each column the analysis reads must hold, per table. Scalars: ``int``, ``int>=0`` and
+#: ``int>=1`` (integers at least 0 or 1), ``real`` (a finite number below REAL_LIMIT in
+#: magnitude), ``text`` and ``operator`` (one of :data:`OPERATORS`), with a trailing ``?`` where
+#: NULL is allowed. JSON text: ``ids`` (a list of 64-bit integers, decoded to a list), ``steps``
+#: (the same, decoded to an int64 array), ``object`` (any JSON object) and ``scores`` (an object
+#: of numbers as ``real``). ``evaluations.curve_json`` is not read, only checked in SQLite
+#: (:data:`CHECKED_IN_SQL`).
 COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "runs": MappingProxyType({
         "run_id": "int", "kind": "text", "group_label": "text", "algo": "text", "env": "text",
@@ -47,8 +51,8 @@ COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     }),
     "evaluations": MappingProxyType({
         "eval_id": "int", "run_id": "int", "generation": "int", "idx": "int",
-        "parent_ids": "ids", "operator": "text", "expr": "text", "canonical_key": "text",
-        "size": "int", "depth": "int", "train_seed": "int", "components_json": "scores",
+        "parent_ids": "ids", "operator": "operator", "expr": "text", "canonical_key": "text",
+        "size": "int>=1", "depth": "int>=0", "train_seed": "int", "components_json": "scores",
         "fitness": "real", "wall_time_s": "real", "trained": "int", "reused_from": "int?",
     }),
     "generations": MappingProxyType({
@@ -60,6 +64,16 @@ COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
         "episode_lengths_json": "steps", "steps_to_threshold": "int?",
         "final_mean_length": "real",
     }),
+})
+
+#: How a search records where each evaluated tree came from (declared once, by the writer).
+OPERATORS = STORE_OPERATORS
+
+#: Columns checked without being read into the snapshot (they can dominate the file): per
+#: table, column -> kind. ``curve``: a JSON object of lists of finite numbers (below
+#: REAL_LIMIT in magnitude), e.g. ``{"steps": [...], "mean_length": [...]}``.
+CHECKED_IN_SQL: Mapping[str, Mapping[str, str]] = MappingProxyType({
+    "evaluations": MappingProxyType({"curve_json": "curve"}),
 })
 
 #: Columns the analysis reads, per table. A store lacking any of them is not one we can read.
@@ -86,6 +100,9 @@ REAL_LIMIT = 1e300
 
 _EXPECTED = MappingProxyType({
     "int": "an integer", "int?": "an integer or NULL",
+    "int>=0": "an integer >= 0", "int>=1": "an integer >= 1",
+    "operator": f"one of the operators {', '.join(sorted(OPERATORS))}",
+    "curve": f"a JSON object of lists of finite numbers (|x| < {REAL_LIMIT:g})",
     "real": f"a finite number (|x| < {REAL_LIMIT:g})", "text": "text", "text?": "text or NULL",
     "ids": "a JSON list of 64-bit integers", "steps": "a JSON list of 64-bit integers",
     "object": "a JSON object", "scores": f"a JSON object of finite numbers (|x| < {REAL_LIMIT:g})",
@@ -110,9 +127,12 @@ class Store:
         runs: ``runs`` rows, ordered by run_id, plus ``config`` (dict) and ``env_spec`` (the
             spec name of the run's environment, from ``env`` and ``config["env_spec"]``; CartPole
             where absent: :func:`analysis.envs.spec_of_config`).
-        evaluations: ``evaluations`` rows ordered by eval_id, plus ``group_label`` and
-            ``env_spec`` (from the run), ``parents`` (list of eval_id) and ``components`` (dict
-            of fitness components).
+        evaluations: ``evaluations`` rows of the searches' populations ordered by eval_id,
+            plus ``group_label`` and ``env_spec`` (from the run), ``parents`` (list of eval_id)
+            and ``components`` (dict of fitness components).
+        controls: the other ``evaluations`` rows, in the same form: the unshaped baseline on
+            each generation's common seeds (operator ``baseline``) and the picks re-scored on
+            held-out seeds (``rescore``, parents = the pick).
         generations: ``generations`` rows, plus ``members`` (list of eval_id) and ``stats`` (dict).
         trainings: ``trainings`` rows, plus ``group_label`` and ``env_spec`` (from the run),
             ``episode_end_steps`` and ``episode_lengths`` (1-D int64 arrays of shape
@@ -128,6 +148,7 @@ class Store:
     evaluations: pd.DataFrame
     generations: pd.DataFrame
     trainings: pd.DataFrame
+    controls: pd.DataFrame
 
     @property
     def running_runs(self) -> list[int]:
@@ -152,6 +173,7 @@ def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
         raise AnalysisError(f"{path}: no such file")
     if not path.is_file():
         raise AnalysisError(f"{path}: not a file (expected a symreward store, an SQLite file)")
+    _refuse_foreign(path)
     uri = read_only_uri(path)
     try:
         conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
@@ -163,6 +185,22 @@ def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
         raise AnalysisError(_describe_sqlite_error(path, exc)) from None
     finally:
         conn.close()
+
+
+_MAGIC = b"SQLite format 3\x00"
+
+
+def _refuse_foreign(path: Path) -> None:
+    """Refuse a non-empty file that does not start with SQLite's header (SQLite itself reads a
+    file shorter than its header as an empty database); an empty file is refused later, as a
+    store without tables. A file that cannot be read is left to SQLite to report."""
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(len(_MAGIC))
+    except OSError:
+        return
+    if head and head != _MAGIC:
+        raise AnalysisError(f"{path}: not an SQLite database, so not a symreward store")
 
 
 def read_only_uri(path: Path) -> str:
@@ -228,6 +266,7 @@ def _read_snapshot(conn: sqlite3.Connection, path: Path, *, check_integrity: boo
                 f"(this analysis reads {', '.join(SUPPORTED_SCHEMA_VERSIONS)})"
             )
         for table, needed in REQUIRED_COLUMNS.items():
+            needed = (*needed, *CHECKED_IN_SQL.get(table, {}))
             missing = [c for c in needed if c not in tables.get(table, ())]
             if table not in tables or missing:
                 what = (f"table {table!r}" if table not in tables
@@ -247,17 +286,24 @@ def _read_snapshot(conn: sqlite3.Connection, path: Path, *, check_integrity: boo
         eval_texts = _optional_column(conn, tables, "trainings", "eval_json", "training_id")
         return_texts = _optional_column(conn, tables, "trainings", "episode_returns_json",
                                         "training_id")
+        bad_curve = _first_bad_curve(conn)
     finally:
         conn.execute("COMMIT")
     runs = _validated(runs, "runs", path)
     runs["env_spec"] = [
-        spec_of_config(c, env=e, where=f"{path}: runs row run_id={int(r)}").name
+        spec_of_config(c, env=e, where=f"{path}: runs.config_json of row run_id={int(r)}").name
         for r, c, e in zip(runs["run_id"], runs["config"], runs["env"])]
     groups = pd.Series(runs["group_label"].to_numpy(), index=runs["run_id"].to_numpy())
     envs = pd.Series(runs["env_spec"].to_numpy(), index=runs["run_id"].to_numpy())
     evaluations = _validated(evaluations, "evaluations", path)
+    if bad_curve is not None:
+        _refuse_first(np.ones(1, dtype=bool), pd.DataFrame([bad_curve], columns=[
+            "eval_id", "curve_json"]), "evaluations", "curve_json", "curve", path)
     evaluations["group_label"] = _group_column(evaluations, groups, "evaluations", path)
     evaluations["env_spec"] = _group_column(evaluations, envs, "evaluations", path)
+    side = evaluations["operator"].isin([BASELINE, RESCORE]).to_numpy(dtype=bool)
+    controls = evaluations[side].reset_index(drop=True)
+    evaluations = evaluations[~side].reset_index(drop=True)
     generations = _validated(generations, "generations", path)
     trainings = _validated(trainings, "trainings", path)
     _check_episodes(trainings, path)
@@ -272,7 +318,42 @@ def _read_snapshot(conn: sqlite3.Connection, path: Path, *, check_integrity: boo
         evaluations=evaluations,
         generations=generations,
         trainings=trainings,
+        controls=controls,
     )
+
+
+#: The first evaluation (by eval_id) whose curve_json is not a JSON object of lists of finite
+#: numbers, found inside SQLite (CASE evaluates lazily: json_each only sees valid JSON).
+_BAD_CURVE_SQL = """
+SELECT eval_id, curve_json FROM evaluations WHERE CASE
+  WHEN typeof(curve_json) != 'text' OR NOT json_valid(curve_json) THEN 1
+  WHEN json_type(curve_json) != 'object' THEN 1
+  ELSE EXISTS (SELECT 1 FROM json_each(evaluations.curve_json) AS a
+               WHERE a.type != 'array' OR EXISTS (
+                   SELECT 1 FROM json_each(a.value) AS b
+                   WHERE b.type NOT IN ('integer', 'real') OR NOT abs(b.value) < ?))
+END ORDER BY eval_id LIMIT 1
+"""
+
+
+def _first_bad_curve(conn: sqlite3.Connection) -> tuple[Any, Any] | None:
+    """``(eval_id, curve_json)`` of the first evaluation whose curve_json is not
+    :data:`CHECKED_IN_SQL`'s ``curve``, or None. The curves stay in the file: SQLite's JSON
+    functions check them (without them, they are read one by one)."""
+    try:
+        row = conn.execute(_BAD_CURVE_SQL, (REAL_LIMIT,)).fetchone()
+        return None if row is None else (row[0], row[1])
+    except sqlite3.OperationalError as exc:
+        if "no such function" not in str(exc):
+            raise
+    for eval_id, text in conn.execute("SELECT eval_id, curve_json FROM evaluations"
+                                      " ORDER BY eval_id"):
+        value = _loads(text)
+        if not (isinstance(value, dict) and all(
+                isinstance(v, list) and all(_finite_number(x) for x in v)
+                for v in value.values())):
+            return eval_id, text
+    return None
 
 
 def _optional_column(conn: sqlite3.Connection, tables: Mapping[str, tuple[str, ...]], table: str,
@@ -400,14 +481,30 @@ def _bad_text(values: pd.Series, *, nullable: bool) -> np.ndarray:
                     dtype=bool)
 
 
+def _bad_int_from(values: pd.Series, least: int) -> np.ndarray:
+    """Rows that do not hold an integer of at least ``least``."""
+    bad = _bad_int(values, nullable=False)
+    numbers = pd.to_numeric(values.where(~bad, least), errors="coerce")
+    return bad | ~(numbers >= least).to_numpy(dtype=bool)
+
+
+def _bad_operator(values: pd.Series) -> np.ndarray:
+    """Rows that do not hold one of :data:`OPERATORS`."""
+    return ~values.map(lambda v: isinstance(v, str) and v in OPERATORS).to_numpy(dtype=bool)
+
+
 _SCALAR_CHECKS: Mapping[str, Callable[[pd.Series], np.ndarray]] = MappingProxyType({
     "int": lambda v: _bad_int(v, nullable=False),
     "int?": lambda v: _bad_int(v, nullable=True),
+    "int>=0": lambda v: _bad_int_from(v, 0),
+    "int>=1": lambda v: _bad_int_from(v, 1),
     "real": _bad_real,
     "text": lambda v: _bad_text(v, nullable=False),
     "text?": lambda v: _bad_text(v, nullable=True),
+    "operator": _bad_operator,
 })
-_SCALAR_DTYPES = MappingProxyType({"int": np.int64, "real": float})
+_SCALAR_DTYPES = MappingProxyType({"int": np.int64, "int>=0": np.int64, "int>=1": np.int64,
+                                   "real": float})
 
 
 def _decode_json(frame: pd.DataFrame, table: str, column: str, kind: str, path: Path) -> list[Any]:
@@ -471,7 +568,7 @@ def _refuse_first(bad: np.ndarray, frame: pd.DataFrame, table: str, column: str,
     value = frame[column].iloc[i]
     where = f"{table}.{column} of row {_row(frame, table, i)}"
     expected = _EXPECTED[kind]
-    if kind in ("ids", "steps", "object", "scores") and _loads(value) is _MALFORMED:
+    if kind in ("ids", "steps", "object", "scores", "curve") and _loads(value) is _MALFORMED:
         raise AnalysisError(f"{path}: malformed JSON in {where} ({_show(value)}); "
                             f"expected {expected}")
     raise AnalysisError(f"{path}: {where} is {_show(value)}; expected {expected}")

@@ -36,6 +36,8 @@ from typing import Any
 
 from symreward.hyperparams import (
     FINAL_STEPS,
+    MAX_EVAL_EPISODES,
+    MAX_STEPS,
     DQNHyperparams,
     EvalConfig,
     FieldError,
@@ -49,11 +51,18 @@ __all__ = [
     "MAX_SEED",
     "MAX_POPULATION",
     "MAX_BATCH",
+    "MAX_RUNS",
+    "MAX_GENERATIONS",
+    "MAX_TOURNAMENT",
+    "MAX_DOMAIN_SAMPLES",
+    "MAX_STEPS",
+    "MAX_EVAL_EPISODES",
     "SearchConfig",
     "FitnessConfig",
     "PPOHyperparams",
     "DQNHyperparams",
     "TrainingConfig",
+    "TrackingConfig",
     "RunConfig",
     "EnvRecord",
     "env_layer",
@@ -70,15 +79,20 @@ __all__ = [
     "with_legacy_values",
     "comparable_configs",
     "set_items",
+    "named_by_option",
 ]
 
 
 class ConfigError(ValueError):
     """A bad config key or value. ``key`` is the dotted key it is about."""
 
-    def __init__(self, key: str, message: str, *, name_key: bool = True) -> None:
+    def __init__(self, key: str, message: str, *, name_key: bool = True,
+                 source: str = "") -> None:
         super().__init__(f"config key {key!r}: {message}" if key and name_key else message)
         self.key = key
+        self.source = source
+        """``"file"`` where the value at fault is the TOML file's (a later layer may set the same
+        key), else ``""``."""
 
 
 MAX_SEED: int = 2**32 - 1
@@ -94,14 +108,35 @@ MAX_BATCH: int = 4096
 """Largest ``training.max_batch`` (agents trained in one call); ``symreward train`` takes at most
 as many seeds at once."""
 
+MAX_RUNS: int = 10_000
+"""Largest ``runs``: each run is a whole search (the thesis's 500 x 15 takes hours), and the
+study's start creates every run's row in one transaction before the first generation."""
+
+MAX_GENERATIONS: int = 100_000
+"""Largest ``search.generations``: 6,700 times the thesis's 15."""
+
+MAX_TOURNAMENT: int = 1000
+"""Largest ``search.tournament``: DEAP draws that many aspirants (with replacement) for every
+individual it selects. At 1,000 a tournament over the thesis's population of 500 already picks
+its best individual in 86 % of the draws (1 - e**-2); the thesis uses 5."""
+
+MAX_DOMAIN_SAMPLES: int = 1_000_000
+"""Largest ``fitness.domain_samples``: the states are held as float64 (32 MB for CartPole's 4
+variables at the bound) and every candidate is evaluated on all of them; the default is 1,000."""
+
+MAX_FITNESS_SEEDS: int = 256
+"""Most agent seeds per candidate (``fitness.seeds``) and per re-scored pick
+(``search.rescore_seeds``): each seed is one whole fitness training."""
+
 
 @dataclass(frozen=True)
 class SearchConfig:
     """The GP search (thesis 5.2.3; defaults are the final setup A1/A2/A4: 500 x 15, k=5)."""
 
     population: int = field(default=500, metadata=rule(">=2", most=MAX_POPULATION))
-    generations: int = field(default=15, metadata=rule(">=1"))
-    tournament: int = field(default=5, metadata=rule(">=1"))
+    generations: int = field(default=15, metadata=rule(">=1", most=MAX_GENERATIONS))
+    tournament: int = field(default=5, metadata=rule(
+        ">=1", "aspirants per selection (drawn with replacement)", most=MAX_TOURNAMENT))
     mutation: float = field(default=0.3, metadata=rule("prob", "varAnd mutation probability"))
     crossover: float = field(default=0.5, metadata=rule("prob", "varAnd crossover probability"))
     elitism: int = field(default=0, metadata=rule(">=0", "best individuals copied unchanged"))
@@ -113,6 +148,17 @@ class SearchConfig:
     seed_exprs: tuple[str, ...] = field(
         default=(), metadata=rule("", "manual individuals injected into the first population")
     )
+    racing: tuple[int, ...] = field(default=(), metadata=rule(
+        "", "successive halving over the common seeds: seed counts per rung, e.g. [1, 4, 16] "
+        "(the last equals fitness.seeds); [] = off"))
+    racing_keep: float = field(default=0.25, metadata=rule(
+        "prob", "fraction of a rung's candidates promoted to the next"))
+    rescore_top: int = field(default=0, metadata=rule(
+        ">=0", "at the end of each run, re-score its best N distinct trees on held-out seeds; "
+        "the run's pick is the best re-scored one (0 = off)", most=MAX_POPULATION))
+    rescore_seeds: int = field(default=10, metadata=rule(
+        ">=1", "held-out agent seeds per re-scored tree (none used by the search)",
+        most=MAX_FITNESS_SEEDS))
     reuse: str = field(
         default="store",
         metadata=rule("choice:store,run,off", "reuse results of equivalent trees across ..."),
@@ -121,6 +167,13 @@ class SearchConfig:
         default="signed",
         metadata=rule("choice:signed,thesis", "protected division: signed div (a / b, sign kept) "
                       "or the thesis's adiv (a / (|b| + 1e-6)); part of keys and fingerprints"),
+    )
+    primitives: tuple[str, ...] = field(
+        default=("add", "sub", "mul", "div", "pow", "neg", "abs"),
+        metadata=rule("", "the operators the GP builds trees from: the thesis's set (default; "
+                      "div is the division search.division picks) and any of the protected "
+                      "sin, cos, exp, log, tanh, min, max; another set is part of the "
+                      "evaluation fingerprint"),
     )
 
 
@@ -165,7 +218,7 @@ class FitnessConfig:
     const_threshold: float = field(default=1e-6, metadata=rule(">=0.0", "variance threshold"))
     lambda_forgetting: float = field(default=0.0, metadata=rule(">=0.0"))
     lambda_volatility: float = field(default=0.0, metadata=rule(">=0.0"))
-    domain_samples: int = field(default=1000, metadata=rule(">=2"))
+    domain_samples: int = field(default=1000, metadata=rule(">=2", most=MAX_DOMAIN_SAMPLES))
     domain_seed: int = field(default=0, metadata=rule(">=0"))
     domain_low: tuple[float, ...] = field(default=(-4.8, -3.0, -0.418, -3.5), metadata=rule(
         "", "one bound per variable of env's spec (checked against it)"))
@@ -175,6 +228,12 @@ class FitnessConfig:
         "choice:penalty,clip,off", "how the [0, 1] range is enforced"))
     schedule: str = field(default="final", metadata=rule(
         "choice:final,compressed", "final: the fitness run is the start of the final training"))
+    seeds: int = field(default=1, metadata=rule(
+        ">=1", "agent seeds per candidate; above 1 (or with relative) every candidate of a "
+        "generation trains on the same seeds (common random numbers)", most=MAX_FITNESS_SEEDS))
+    relative: bool = field(default=False, metadata=rule(
+        "", "select on the paired improvement over the unshaped baseline trained on the same "
+        "seeds (stored in every generation), instead of the absolute score"))
 
 
 @dataclass(frozen=True)
@@ -208,13 +267,13 @@ class TrainingConfig:
     shaping_mode: str = field(default="additive", metadata=rule(
         "choice:additive,potential", "additive: r + f(s'); potential: r + gamma*f(s') - f(s)"))
     final_steps: int = field(default=FINAL_STEPS, metadata=rule(
-        ">=1", "env steps of the final training (fitness.schedule = final)"))
+        ">=1", "env steps of the final training (fitness.schedule = final)", most=MAX_STEPS))
     device: str = field(default="cpu", metadata=rule("nonempty", "cpu, cuda or cuda:N"))
     eval_every: int = field(default=EvalConfig.every, metadata=rule(
         ">=0", "final trainings (experiments B, C): greedy evaluation every N env steps, 0 = off;"
-        " fitness runs never evaluate"))
+        " fitness runs never evaluate", most=MAX_STEPS))
     eval_episodes: int = field(default=EvalConfig.episodes, metadata=rule(
-        ">=1", "episodes per greedy evaluation of the final trainings"))
+        ">=1", "episodes per greedy evaluation of the final trainings", most=MAX_EVAL_EPISODES))
     max_batch: int = field(default=64, metadata=rule(">=1", most=MAX_BATCH))
     backend: str = field(default="inprocess", metadata=rule("choice:inprocess,processes,ray"))
     workers: int = field(default=0, metadata=rule(
@@ -236,6 +295,15 @@ class TrainingConfig:
     def total_timesteps(self) -> int:
         """Env steps of one fitness evaluation: ``phases * phase_steps``."""
         return self.phases * self.phase_steps
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Experiment tracking (:mod:`symreward.tracking`); changes nothing the store keeps."""
+
+    tensorboard: str = field(default="", metadata=rule(
+        "", "folder for TensorBoard event files, one run per search run and one step per "
+        "generation (needs the tensorboard extra); \"\" = off"))
 
 
 @dataclass(frozen=True)
@@ -277,7 +345,7 @@ class RunConfig:
     env_variables: tuple[str, ...] = field(default=(), metadata=rule(
         "", "an adapted gymnasium env's variable names, one per observation column; "
         "[] = o0 .. oN"))
-    runs: int = field(default=1, metadata=rule(">=1"))
+    runs: int = field(default=1, metadata=rule(">=1", most=MAX_RUNS))
     seed_base: int = field(default=42, metadata=rule(
         ">=0", f"run i uses seed seed_base + i; seed_base + runs - 1 <= {MAX_SEED} (2**32 - 1)",
         most=MAX_SEED))
@@ -287,6 +355,7 @@ class RunConfig:
     search: SearchConfig = field(default_factory=SearchConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     env_spec: EnvRecord = field(default_factory=EnvRecord)
 
 
@@ -294,15 +363,15 @@ QUICK_PRESET: Mapping[str, Any] = {
     "search": {"population": 48, "generations": 6},
     "training": {"phases": 25},
 }
-"""``--quick``: 288 evaluations of 25 PPO phases (12,800 steps each); about 10 s in-process
-on this project's 2-core machine (10.6 s at a load average of 3.4; about half the evaluations are
-reused duplicates)."""
+"""``--quick``: 288 evaluations of 25 PPO phases (12,800 steps each), about half of them reused
+duplicates; tens of seconds on a 2-core machine (12-36 s here, depending on the load)."""
 
 EXECUTION_KEYS: frozenset[str] = frozenset(
     {"training.max_batch", "training.backend", "training.workers", "training.workers_force",
-     "training.ray_address"}
+     "training.ray_address", "tracking.tensorboard"}
 )
-"""Keys that change speed only; ``--resume`` accepts a different value for them."""
+"""Keys that change speed (or what is logged beside the store) only; ``--resume`` accepts a
+different value for them."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -415,6 +484,17 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
         raise ConfigError(prefix + exc.field, exc.problem) from None
 
 
+def check_racing(rungs: Sequence[int], keep: float) -> None:
+    """Raise ValueError unless ``rungs`` are strictly increasing seed counts >= 1 and
+    0 < ``keep`` < 1 (``search.racing``, ``search.racing_keep``)."""
+    if not rungs or any(not isinstance(r, int) or isinstance(r, bool) or r < 1 for r in rungs):
+        raise ValueError(f"racing rungs must be seed counts >= 1, got {list(rungs)}")
+    if any(b <= a for a, b in zip(rungs, rungs[1:])):
+        raise ValueError(f"racing rungs must increase, got {list(rungs)}")
+    if not 0.0 < keep < 1.0:
+        raise ValueError(f"racing keep must lie in (0, 1), got {keep}")
+
+
 def _cross_checks(cfg: RunConfig) -> None:
     s = cfg.search
     if s.elitism >= s.population:
@@ -425,6 +505,12 @@ def _cross_checks(cfg: RunConfig) -> None:
         raise ConfigError("search.mut_max_depth", "must be >= search.mut_min_depth")
     if s.init_max_depth > s.max_depth:
         raise ConfigError("search.init_max_depth", "must be <= search.max_depth")
+    from symreward.expr.pset import check_primitives
+
+    try:
+        check_primitives(s.primitives)
+    except ValueError as exc:
+        raise ConfigError("search.primitives", str(exc)) from None
     if len(s.seed_exprs) > s.population:
         raise ConfigError("search.seed_exprs", f"at most search.population ({s.population}) expressions")
     if cfg.seed_base + cfg.runs - 1 > MAX_SEED:
@@ -439,10 +525,21 @@ def _cross_checks(cfg: RunConfig) -> None:
             raise ConfigError(f"training.{algo}.hidden", "must be two positive integers "
                               f"(hidden layer widths), got {list(hidden)}")
     f = cfg.fitness
+    if s.racing:
+        try:
+            check_racing(s.racing, s.racing_keep)
+        except ValueError as exc:
+            raise ConfigError("search.racing", str(exc)) from None
+        if s.racing[-1] != f.seeds:
+            raise ConfigError("search.racing", f"the last rung ({s.racing[-1]} seeds) must equal "
+                              f"fitness.seeds ({f.seeds})")
     for i, (lo, hi) in enumerate(zip(f.domain_low, f.domain_high)):
         if not lo < hi:
             raise ConfigError("fitness.domain_high", f"entry {i} must exceed fitness.domain_low's ({lo} >= {hi})")
     t = cfg.training
+    if t.total_timesteps > MAX_STEPS:
+        raise ConfigError("training.phases", f"the fitness run's training.phases x {t.phase_steps}"
+                          f" env steps = {t.total_timesteps} must be <= {MAX_STEPS}")
     if f.domain == "clip" and t.shaping_clip:
         raise ConfigError(
             "training.shaping_clip",
@@ -624,11 +721,16 @@ LEGACY_VALUES: Mapping[str, Any] = {
     "training.eval_episodes": EvalConfig.episodes,
     "training.dqn.max_grad_norm": None,  # no clipping, the only behaviour before it was a key
     "search.division": "signed",  # div, the only division before it was a key
+    "search.primitives": ["add", "sub", "mul", "div", "pow", "neg", "abs"],  # the thesis's set
     "preset": "",
     "training.ppo.value_loss": "cleanrl",
     "training.ppo.weight_decay": 0.0,
     "training.ppo.lr_schedule": "cleanrl",
     "training.dqn.weight_decay": 0.0,
+    # no VecNormalize and one TD update per train: the only behaviour before the keys
+    "training.ppo.normalize_obs": False,
+    "training.ppo.normalize_reward": False,
+    "training.dqn.gradient_steps": 1,
     "env_variables": [],  # o0 .. oN, the only naming before it was a key
     # every store before environments were data is CartPole's
     **{f"env_spec.{k}": list(v) if isinstance(v, tuple) else v
@@ -675,6 +777,22 @@ def set_items(pairs: Iterable[tuple[str, Any]]) -> str:
     return " ".join(f"--set {k}={text(v)}" for k, v in pairs)
 
 
+def named_by_option(exc: ConfigError, options: Mapping[str, Any], overrides: Sequence[str],
+                    names: Mapping[str, str]) -> str:
+    """``str(exc)``, with ``config key 'env'`` replaced by the option's name (``names[key]``:
+    ``--env`` on the command line, ``env`` in the Python API) when the value at fault is the one
+    given as that option: ``options[key]`` is not None, no ``--set`` of the same key comes after
+    it, and the fault is not the config file's (:attr:`ConfigError.source`)."""
+    text = str(exc)
+    prefix = f"config key {exc.key!r}: "
+    if (exc.key not in names or options.get(exc.key) is None or not text.startswith(prefix)
+            or getattr(exc, "source", "") == "file"):
+        return text
+    if any(item.split("=", 1)[0].strip() == exc.key for item in overrides):
+        return text
+    return f"{names[exc.key]}: {text[len(prefix):]}"
+
+
 def parse_set(item: str) -> tuple[str, Any]:
     """``"search.population=64"`` -> ``("search.population", 64)``.
 
@@ -718,6 +836,30 @@ def _check_keys(data: Mapping[str, Any], cls: type = RunConfig, prefix: str = ""
             _check_keys(value, hints[key], f"{prefix}{key}.")
         elif isinstance(value, Mapping):
             raise ConfigError(prefix + key, "is a value, not a table")
+
+
+def _check_values(data: Mapping[str, Any], cls: type = RunConfig, prefix: str = "", *,
+                  source: str = "") -> None:
+    """Every value of one layer against its field's type, rule and bound, whether or not a
+    later layer sets the same key: a wrong value is an error wherever it appears. Keys are
+    checked first (:func:`_check_keys`). ``source``: where the layer comes from (``"file"``),
+    recorded on the error."""
+    hints = _hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key, value in data.items():
+        tp, fld = hints[key], names[key]
+        if _is_section(tp):
+            _check_values(value, tp, f"{prefix}{key}.", source=source)
+            continue
+        try:
+            value = _coerce(prefix + key, tp, value)
+            _check(prefix + key, fld.metadata.get("check", ""), value)
+            _check_most(prefix + key, fld.metadata.get("most"), value)
+        except ConfigError as exc:
+            if not source:
+                raise
+            raise ConfigError(exc.key, f"{exc} (in the config {source})", name_key=False,
+                              source="file") from None
 
 
 def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> None:
@@ -768,6 +910,7 @@ def load_config(
             raise ConfigError("", f"config file {str(path)!r} is not valid TOML: {exc}") from None
         _check_keys(doc)
         _refuse_preset_key(doc)
+        _check_values(doc, source=f"file {str(path)!r}")
         layers.append(doc)
     layer: dict[str, Any] = {}
     for key, value in (options or {}).items():
@@ -778,6 +921,7 @@ def load_config(
         _set_dotted(layer, key, value)
     _check_keys(layer)
     _refuse_preset_key(layer)
+    _check_values(layer)
     layers.append(layer)
     chosen: dict[str, Any] = {}
     for one in layers:

@@ -25,6 +25,9 @@ __all__ = [
     "LR_SCHEDULES",
     "UNSTORED_DEFAULTS",
     "FINAL_STEPS",
+    "MAX_STEPS",
+    "MAX_EVAL_EPISODES",
+    "MAX_UPDATE_EPOCHS",
     "FieldError",
     "rule",
     "rule_problem",
@@ -45,6 +48,20 @@ LEARNING_RATE = 2.5e-4
 """Adam's learning rate of both algorithms (thesis appendix A.1 and A.2)."""
 FINAL_STEPS = 500_000
 """Env steps of a final training per agent (thesis appendix A): ``train``'s default length."""
+MAX_STEPS = 10**10
+"""Most env steps of one training per agent (``train --steps``, ``training.final_steps``, a
+fitness run, ``eval_every``): 20,000 times the thesis's final training, days of CPU time per
+agent; every per-update record of a training scales with it."""
+MAX_EVAL_EPISODES = 1000
+"""Most greedy episodes per evaluation (``--eval-episodes``, ``training.eval_episodes``): all
+of them run at once, one env each, and every evaluation point stores each one's length and
+return; 200 times the default of 5, ten times the 100 episodes of CartPole's "solved"."""
+MAX_UPDATE_EPOCHS = 1000
+"""Most PPO epochs per update: each one passes over the whole rollout again (CleanRL: 4, the RL
+Zoo's settings at most 20)."""
+MAX_GRADIENT_STEPS = 10_000
+"""Most DQN gradient steps per train (``training.dqn.gradient_steps``; the RL Zoo's settings
+use at most a few hundred)."""
 _PRECISION_DOC = ("hidden matmuls of the fused CPU kernels; auto = bf16 where the CPU has AMX or "
                   "AVX512-BF16 (the resolved value is stored with each run)")
 
@@ -136,14 +153,15 @@ class EvalConfig:
     (see :mod:`symreward.rl.evaluation`).
     """
 
-    every: int = field(default=5120, metadata=rule(">=1"))
-    episodes: int = field(default=5, metadata=rule(">=1"))
+    every: int = field(default=5120, metadata=rule(">=1", most=MAX_STEPS))
+    episodes: int = field(default=5, metadata=rule(">=1", most=MAX_EVAL_EPISODES))
 
     def __post_init__(self) -> None:
         for name in ("every", "episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"EvalConfig.{name} must be an int >= 1, got {value!r}")
+        _validate_fields(self)
 
 
 @dataclass(frozen=True)
@@ -159,12 +177,16 @@ class PPOHyperparams:
     "arena"`` anneals over ``update_epochs * num_minibatches`` times the updates but steps once
     per update, as ARENA's ``PPOScheduler`` does, so the rate falls only by ``1 /
     (update_epochs * num_minibatches)`` of itself over a run.
+
+    ``normalize_obs`` / ``normalize_reward``: SB3's ``VecNormalize`` (the RL Zoo's ``normalize:
+    true``) per agent, see :mod:`symreward.rl.normalize`; the shaping expression still reads the
+    raw observation, and the reward normalised is the shaped one.
     """
 
     num_envs: int = field(default=4, metadata=rule(">=1"))
     num_steps: int = field(default=128, metadata=rule(">=1"))
     num_minibatches: int = field(default=4, metadata=rule(">=1"))
-    update_epochs: int = field(default=4, metadata=rule(">=1"))
+    update_epochs: int = field(default=4, metadata=rule(">=1", most=MAX_UPDATE_EPOCHS))
     learning_rate: float = field(default=LEARNING_RATE, metadata=rule(">0.0"))
     anneal_lr: bool = True
     gamma: float = field(default=0.99, metadata=rule("prob"))
@@ -187,6 +209,12 @@ class PPOHyperparams:
     lr_schedule: str = field(default="cleanrl", metadata=rule(
         "choice:" + ",".join(LR_SCHEDULES), "anneal_lr's horizon: cleanrl = the run's updates; "
         "arena = updates x update_epochs x num_minibatches, stepped once per update"))
+    normalize_obs: bool = field(default=False, metadata=rule(
+        doc="SB3 VecNormalize of the network's input: per-agent running mean/var of the raw "
+            "observations, clipped to +-10 (the RL Zoo's normalize: true); shaping reads raw"))
+    normalize_reward: bool = field(default=False, metadata=rule(
+        doc="SB3 VecNormalize of the (env + shaping) reward: divided by the running std of the "
+            "discounted return (gamma), clipped to +-10 (the RL Zoo's normalize: true)"))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -212,7 +240,10 @@ class DQNHyperparams:
     buffer is full, target network copied every 100 trains). Q-network: ReLU MLP, torch's
     default ``nn.Linear`` initialisation, MSE TD loss, Adam; truncation bootstraps.
     ``max_grad_norm``: clip the gradient's global norm (None: no clipping, the thesis's).
-    ``weight_decay`` > 0 makes Adam AdamW (ARENA's DQN trainer: ``AdamW(lr)``, decay 0.01)."""
+    ``weight_decay`` > 0 makes Adam AdamW (ARENA's DQN trainer: ``AdamW(lr)``, decay 0.01).
+    ``gradient_steps``: TD updates (Adam steps, each on its own replay minibatch) per train,
+    SB3's ``gradient_steps`` (the RL Zoo's MountainCar: 8 per 16 steps); the target network is
+    still copied every ``target_network_frequency`` trains."""
 
     num_envs: int = field(default=1, metadata=rule(">=1"))
     buffer_size: int = field(default=10_000, metadata=rule(">=1"))
@@ -233,11 +264,14 @@ class DQNHyperparams:
         ">0.0", "clip the gradient's global norm; unset = no clipping"))
     weight_decay: float = field(default=0.0, metadata=rule(
         ">=0.0", "AdamW's decoupled weight decay on every parameter; 0 = Adam"))
+    gradient_steps: int = field(default=1, metadata=rule(
+        ">=1", "TD updates per train (each on a fresh minibatch; SB3's gradient_steps)",
+        most=MAX_GRADIENT_STEPS))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
         _check_int(self, "num_envs", "buffer_size", "batch_size", "train_frequency",
-                   "target_network_frequency", "learning_starts")
+                   "target_network_frequency", "learning_starts", "gradient_steps")
         _validate_fields(self)
 
 
@@ -247,9 +281,10 @@ def _check_schedule(obj: Any) -> None:
     horizon = obj.schedule_timesteps
     if horizon is None:
         return
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < obj.total_timesteps:
-        raise ValueError(f"{type(obj).__name__}.schedule_timesteps must be None or an int >= "
-                         f"total_timesteps ({obj.total_timesteps}), got {horizon!r}")
+    if (isinstance(horizon, bool) or not isinstance(horizon, int)
+            or not obj.total_timesteps <= horizon <= MAX_STEPS):
+        raise ValueError(f"{type(obj).__name__}.schedule_timesteps must be None or an int in "
+                         f"[total_timesteps ({obj.total_timesteps}), {MAX_STEPS}], got {horizon!r}")
 
 
 def _check_eval(obj: Any) -> None:
@@ -271,7 +306,7 @@ class PPOConfig(PPOHyperparams):
     S-step run, stopped early (``fitness.schedule = "final"``). ``eval``: periodic greedy
     evaluation (None: off, as in fitness runs)."""
 
-    total_timesteps: int = field(default=FINAL_STEPS, metadata=rule(">=1"))
+    total_timesteps: int = field(default=FINAL_STEPS, metadata=rule(">=1", most=MAX_STEPS))
     schedule_timesteps: int | None = None
     eval: EvalConfig | None = None
 
@@ -313,7 +348,7 @@ class DQNConfig(DQNHyperparams):
     run with a longer schedule is the beginning of that longer run. ``learning_starts`` is an
     absolute step count either way. ``eval``: periodic greedy evaluation (None: off)."""
 
-    total_timesteps: int = field(default=FINAL_STEPS, metadata=rule(">=1"))
+    total_timesteps: int = field(default=FINAL_STEPS, metadata=rule(">=1", most=MAX_STEPS))
     schedule_timesteps: int | None = None
     eval: EvalConfig | None = None
 
@@ -373,7 +408,8 @@ def _classes(algo: str) -> tuple[type, type]:
 
 
 UNSTORED_DEFAULTS: dict[str, Any] = {"value_loss": "cleanrl", "weight_decay": 0.0,
-                                     "lr_schedule": "cleanrl"}
+                                     "lr_schedule": "cleanrl", "normalize_obs": False,
+                                     "normalize_reward": False, "gradient_steps": 1}
 """Training-config fields added after stores existed, with the value that means what those
 stores did: :func:`config_to_dict` leaves a field out at that value."""
 

@@ -20,6 +20,10 @@ next writer. The runs of one study are checked, created and locked in one transa
 (:meth:`Store.transaction`, :meth:`Store.lock_runs`), so concurrent starts and resumes cannot
 duplicate or interleave them. Faults of the file (read-only, disk full, corrupt, busy) surface as
 one-line :class:`StoreError` s; a writer finds them when it opens the store, before any work.
+A non-empty file without SQLite's header is refused, never replaced (SQLite itself would take a
+short one for an empty database), and so is a store with a run whose ``config_json`` is not a
+JSON object. A writer that is refused or only reads leaves the file, and a ``-wal`` a killed
+writer left beside it, byte for byte as they were (:func:`_wal_guard`).
 Beside the store live SQLite's ``-wal``/``-shm`` files while it is open, and ``<store>.lock``,
 the (empty) file the run locks are taken on.
 """
@@ -94,9 +98,17 @@ CREATE INDEX evaluations_by_key ON evaluations(canonical_key, trained);
 CREATE INDEX runs_by_group ON runs(kind, group_label);
 """
 
+#: Operators of rows that are not members of a search's population: the unshaped baseline
+#: trained on a generation's common seeds (``fitness.relative``; ``idx`` = the population size),
+#: and a run's picks re-scored on held-out seeds after its last generation (``search.
+#: rescore_top``; generation = the run's generations, ``parent_ids`` the pick's eval_id).
+BASELINE, RESCORE = "baseline", "rescore"
 OPERATORS = frozenset(
-    {"init", "seed", "crossover", "mutation", "crossover+mutation", "copy", "elite", "random"}
+    {"init", "seed", "crossover", "mutation", "crossover+mutation", "copy", "elite", "random",
+     BASELINE, RESCORE}
 )
+#: SQL condition on ``evaluations`` (alias ``e``) for the rows of a search's populations.
+SEARCH_ROWS = f"e.operator NOT IN ('{BASELINE}', '{RESCORE}')"
 
 
 class StoreError(Exception):
@@ -126,6 +138,48 @@ def _is_sqlite(path: Path) -> bool:
             return fh.read(len(_MAGIC)) == _MAGIC
     except OSError:
         return False
+
+
+def _refuse_foreign(path: Path) -> None:
+    """Refuse a file that is not empty and does not start with SQLite's header: SQLite itself
+    takes a file shorter than its header for an empty database, and a writer would then build
+    a new store over it. (An empty file is what an interrupted creation left; it is finished.)
+
+    Raises:
+        StoreError: not a symreward store (not an SQLite file). A file that cannot be read is
+            left to SQLite, whose fault is reported as the others (:func:`_problem`).
+    """
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(len(_MAGIC))
+    except OSError:
+        return
+    if head and head != _MAGIC:
+        raise StoreError(f"{str(path)!r} is not a symreward store (not an SQLite file)")
+
+
+def _wal_guard(path: Path) -> sqlite3.Connection | None:
+    """A read-only connection to ``path`` where a non-empty ``-wal`` lies beside it (what a
+    killed writer leaves), else None. While it is open, a writer that closes is not the store's
+    last connection, so SQLite does not checkpoint that log into the file on close; a
+    read-only connection never does. So a writer that is refused, or only reads, leaves the
+    store and its log byte for byte as they were (:meth:`Store.close`)."""
+    wal = path.with_name(path.name + "-wal")
+    try:
+        if wal.stat().st_size == 0:
+            return None
+    except OSError:
+        return None
+    conn = None
+    try:
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True,
+                               isolation_level=None, timeout=_BUSY_TIMEOUT_S)
+        conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchall()
+        return conn
+    except (sqlite3.Error, OSError):
+        if conn is not None:
+            conn.close()
+        return None  # the writer's own open reports what is wrong
 
 
 def _unwritable(path: Path) -> str | None:
@@ -350,6 +404,9 @@ class Store:
         self._conn = conn
         self.path = path
         self._lock_fd: int | None = None
+        #: see :func:`_wal_guard`; closed after ``_conn`` unless this Store wrote something
+        self._guard: sqlite3.Connection | None = None
+        self._changes_at_open: int | None = None
 
     # -- opening ---------------------------------------------------------------------------
 
@@ -396,14 +453,23 @@ class Store:
             if not create:
                 raise StoreError(f"no store at {str(p)!r}")
             cls._create(p)
-        with _reported(p):
-            conn = cls._connect(p)
+        _refuse_foreign(p)
+        guard = _wal_guard(p)
+        try:
+            with _reported(p):
+                conn = cls._connect(p)
+        except BaseException:
+            if guard is not None:
+                guard.close()
+            raise
         store = cls(conn, p)
+        store._guard = guard
         try:
             store._prepare_for_writing()
         except BaseException:
             store.close()
             raise
+        store._changes_at_open = conn.total_changes
         return store
 
     @staticmethod
@@ -421,9 +487,13 @@ class Store:
             raise StoreError(f"cannot create {str(p)!r}: {reason} (read-only)")
 
     def _prepare_for_writing(self) -> None:
-        """The checks and schema steps of :meth:`open`, in that order."""
+        """The checks and schema steps of :meth:`open`, in that order: nothing is written (not
+        even the journal mode) before the file is known to be ours and its runs' configs to be
+        JSON objects (:meth:`check_run_configs`)."""
         with _reported(self.path):
             unfinished = self._classify()
+            if not unfinished:
+                self.check_run_configs()
             self._conn.execute("PRAGMA journal_mode = WAL")
             self._conn.execute("PRAGMA synchronous = NORMAL")
             self._conn.execute("PRAGMA foreign_keys = ON")
@@ -568,6 +638,7 @@ class Store:
         p = Path(path)
         if not p.exists():
             raise StoreError(f"no store at {str(p)!r}")
+        _refuse_foreign(p)
         with _reported(p):
             store = Store(Store._connect_read_only(p), p)
         try:
@@ -579,11 +650,26 @@ class Store:
             store.close()
 
     def close(self) -> None:
-        """Close the connection and drop this process's run locks (:meth:`lock_runs`)."""
+        """Close the connection and drop this process's run locks (:meth:`lock_runs`). A store
+        that wrote nothing since :meth:`open` leaves a write-ahead log it found as it was
+        (:func:`_wal_guard`); one that wrote is checkpointed by SQLite as usual."""
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
-        self._conn.close()
+        guard, self._guard = self._guard, None
+        try:
+            wrote = (self._changes_at_open is not None
+                     and self._conn.total_changes != self._changes_at_open)
+        except sqlite3.ProgrammingError:  # closed already
+            wrote = False
+        if guard is not None and wrote:
+            guard.close()
+            guard = None
+        try:
+            self._conn.close()
+        finally:
+            if guard is not None:
+                guard.close()
 
     def __enter__(self) -> Store:
         return self
@@ -675,6 +761,18 @@ class Store:
             RunInfo(r[0], r[1], r[2], r[3], r[4], r[5], self._run_config(r[0], r[6]), r[7], r[8])
             for r in rows
         ]
+
+    @_translated
+    def check_run_configs(self) -> None:
+        """Check that every run's ``config_json`` is a JSON object, as :meth:`runs` reads it
+        (every writer does this on open, before it writes anything).
+
+        Raises:
+            StoreError: the first run (in run_id order) whose config_json is not one.
+        """
+        for run_id, text in self._conn.execute("SELECT run_id, config_json FROM runs"
+                                               " ORDER BY run_id"):
+            self._run_config(run_id, text)
 
     def _run_config(self, run_id: int, text: Any) -> dict[str, Any]:
         try:
@@ -769,36 +867,18 @@ class Store:
         finish: bool = False,
     ) -> list[int]:
         """Write a generation in one transaction: its evaluations (in order; ``members_json`` is
-        their eval_ids), its statistics, the run's checkpoint and, with ``finish``, the run's
-        ``finished`` status. Returns the new eval_ids.
+        the eval_ids of its population, the baseline row left out), its statistics, the run's
+        checkpoint and, with ``finish``, the run's ``finished`` status. Returns the new
+        eval_ids (of every record).
 
         ``checkpoint`` may be a function of the new eval_ids (called inside the transaction)."""
-        ids: list[int] = []
         with self._tx() as c:
-            for rec in records:
-                if rec.operator not in OPERATORS:
-                    raise ValueError(f"unknown operator {rec.operator!r}")
-                reused = rec.reused_from
-                if rec.reused_from_batch is not None:
-                    reused = ids[rec.reused_from_batch]
-                cur = c.execute(
-                    "INSERT INTO evaluations(run_id, generation, idx, parent_ids, operator, expr,"
-                    " canonical_key, size, depth, train_seed, curve_json, components_json,"
-                    " fitness, wall_time_s, trained, reused_from)"
-                    " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                    (
-                        run_id, generation, rec.idx, json.dumps([int(i) for i in rec.parent_ids]),
-                        rec.operator, rec.expr, rec.canonical_key, int(rec.size), int(rec.depth),
-                        int(rec.train_seed), json.dumps(dict(rec.curve)),
-                        json.dumps(dict(rec.components), sort_keys=True), float(rec.fitness),
-                        float(rec.wall_time_s), int(bool(rec.trained)), reused,
-                    ),
-                )
-                ids.append(int(cur.lastrowid))
+            ids = self._insert_evaluations(c, run_id, generation, records)
+            members = [i for i, rec in zip(ids, records) if rec.operator not in (BASELINE, RESCORE)]
             c.execute(
                 "INSERT INTO generations(run_id, generation, members_json, stats_json)"
                 " VALUES (?,?,?,?)",
-                (run_id, generation, json.dumps(ids), json.dumps(dict(stats), sort_keys=True)),
+                (run_id, generation, json.dumps(members), json.dumps(dict(stats), sort_keys=True)),
             )
             if callable(checkpoint):
                 checkpoint = checkpoint(ids)
@@ -809,11 +889,92 @@ class Store:
                     (run_id, generation, json.dumps(dict(checkpoint), sort_keys=True)),
                 )
             if finish:
-                c.execute(
-                    "UPDATE runs SET status = 'finished', finished_at = ? WHERE run_id = ?",
-                    (_now(), run_id),
-                )
+                self._finish(c, run_id)
         return ids
+
+    @_translated
+    def commit_rescores(self, run_id: int, generation: int,
+                        records: Sequence[EvaluationRecord]) -> list[int]:
+        """Write a run's re-scored picks (and their baseline) as evaluations of ``generation``
+        (one past its last), and mark the run finished, in one transaction."""
+        with self._tx() as c:
+            ids = self._insert_evaluations(c, run_id, generation, records)
+            self._finish(c, run_id)
+        return ids
+
+    @staticmethod
+    def _finish(c: sqlite3.Connection, run_id: int) -> None:
+        c.execute("UPDATE runs SET status = 'finished', finished_at = ? WHERE run_id = ?",
+                  (_now(), run_id))
+
+    @staticmethod
+    def _insert_evaluations(c: sqlite3.Connection, run_id: int, generation: int,
+                            records: Sequence[EvaluationRecord]) -> list[int]:
+        ids: list[int] = []
+        for rec in records:
+            if rec.operator not in OPERATORS:
+                raise ValueError(f"unknown operator {rec.operator!r}")
+            reused = rec.reused_from
+            if rec.reused_from_batch is not None:
+                reused = ids[rec.reused_from_batch]
+            cur = c.execute(
+                "INSERT INTO evaluations(run_id, generation, idx, parent_ids, operator, expr,"
+                " canonical_key, size, depth, train_seed, curve_json, components_json,"
+                " fitness, wall_time_s, trained, reused_from)"
+                " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                (
+                    run_id, generation, rec.idx, json.dumps([int(i) for i in rec.parent_ids]),
+                    rec.operator, rec.expr, rec.canonical_key, int(rec.size), int(rec.depth),
+                    int(rec.train_seed), json.dumps(dict(rec.curve)),
+                    json.dumps(dict(rec.components), sort_keys=True), float(rec.fitness),
+                    float(rec.wall_time_s), int(bool(rec.trained)), reused,
+                ),
+            )
+            ids.append(int(cur.lastrowid))
+        return ids
+
+    @_translated
+    def evaluation_components(self, eval_ids: Sequence[int], name: str) -> dict[int, Any]:
+        """Component ``name`` of each evaluation (None where its components_json has none or
+        is not a JSON object), by eval_id."""
+        out: dict[int, Any] = {}
+        for start in range(0, len(eval_ids), 500):
+            chunk = [int(i) for i in eval_ids[start:start + 500]]
+            for eid, text in self._conn.execute(
+                    "SELECT eval_id, components_json FROM evaluations WHERE eval_id IN "
+                    f"({','.join('?' * len(chunk))})", chunk):
+                try:
+                    comps = json.loads(text)
+                except (TypeError, ValueError, RecursionError):
+                    comps = None
+                out[int(eid)] = comps.get(name) if isinstance(comps, dict) else None
+        return out
+
+    @_translated
+    def rescore_count(self, run_id: int) -> int:
+        """How many re-scored picks the run has stored (0: not re-scored yet)."""
+        row = self._conn.execute(
+            "SELECT COUNT(*) FROM evaluations WHERE run_id = ? AND operator = ?",
+            (run_id, RESCORE)).fetchone()
+        return int(row[0])
+
+    @_translated
+    def top_distinct(self, run_id: int, k: int) -> list[dict[str, Any]]:
+        """The run's ``k`` best population members with distinct canonical keys (by fitness,
+        ties: the earliest) as ``{eval_id, expr, fitness}``: what its re-scoring takes."""
+        out: list[dict[str, Any]] = []
+        seen: set[str] = set()
+        rows = self._conn.execute(
+            "SELECT eval_id, expr, canonical_key, fitness FROM evaluations e"
+            f" WHERE run_id = ? AND {SEARCH_ROWS} ORDER BY fitness DESC, eval_id", (run_id,))
+        for eid, expr, key, fitness in rows:
+            if key in seen:
+                continue
+            seen.add(key)
+            out.append({"eval_id": int(eid), "expr": str(expr), "fitness": float(fitness)})
+            if len(out) == k:
+                break
+        return out
 
     @_translated
     def load_checkpoint(self, run_id: int) -> tuple[int, dict[str, Any]] | None:
@@ -822,6 +983,46 @@ class Store:
             "SELECT generation, state_json FROM checkpoints WHERE run_id = ?", (run_id,)
         ).fetchone()
         return None if row is None else (int(row[0]), json.loads(row[1]))
+
+    @_translated
+    def generation_eval_ids(self, run_id: int, generation: int) -> list[int]:
+        """The eval_ids of one generation of a run, in ``idx`` order (what its checkpoint's
+        population refers to)."""
+        rows = self._conn.execute(
+            "SELECT eval_id FROM evaluations WHERE run_id = ? AND generation = ? ORDER BY idx",
+            (run_id, generation),
+        ).fetchall()
+        return [int(r[0]) for r in rows]
+
+    def reusable_rows(
+        self, fingerprint: str, *, run_ids: Sequence[int] | None = None
+    ) -> Iterator[tuple[Any, ...]]:
+        """Every evaluation :meth:`find_reusable` may hand out for ``fingerprint`` (only of
+        ``run_ids`` when given), undecoded, in eval_id order: ``(eval_id, run_id, train_seed,
+        curve_json, components_json, fitness)``. Read in chunks, so a large store is checked
+        without holding all of it.
+
+        Raises:
+            StoreError: a fault of the file.
+        """
+        sql = ("SELECT e.eval_id, e.run_id, e.train_seed, e.curve_json, e.components_json,"
+               " e.fitness FROM evaluations e JOIN runs r ON r.run_id = e.run_id"
+               " WHERE e.trained = 1 AND r.eval_fingerprint = ? AND e.eval_id > ?")
+        if run_ids is not None:
+            if not run_ids:
+                return
+            sql += f" AND e.run_id IN ({','.join('?' * len(run_ids))})"
+        last = -(2**63)
+        while True:
+            with _reported(self.path):
+                rows = self._conn.execute(
+                    sql + " ORDER BY e.eval_id LIMIT 2000",
+                    [fingerprint, last, *(int(i) for i in run_ids or ())],
+                ).fetchall()
+            if not rows:
+                return
+            yield from rows
+            last = rows[-1][0]
 
     @_translated
     def find_reusable(
@@ -852,13 +1053,17 @@ class Store:
 
     @_translated
     def best_evaluation(self, run_ids: Sequence[int]) -> dict[str, Any] | None:
-        """The highest-fitness evaluation over the runs (ties: the earliest), as a dict."""
+        """The highest-fitness evaluation over the runs (ties: the earliest), as a dict: among
+        the re-scored picks where the runs have any (the best re-scored tree is a run's pick;
+        ``selected`` then gives the search's row of it, ``{eval_id, fitness}``), else among the
+        population members; never a baseline row."""
         if not run_ids:
             return None
         marks = ",".join("?" * len(run_ids))
         row = self._conn.execute(
-            "SELECT eval_id, run_id, generation, idx, expr, fitness, components_json"
-            f" FROM evaluations WHERE run_id IN ({marks}) ORDER BY fitness DESC, eval_id LIMIT 1",
+            "SELECT eval_id, run_id, generation, idx, expr, fitness, components_json, parent_ids,"
+            f" operator FROM evaluations e WHERE run_id IN ({marks}) AND operator != '{BASELINE}'"
+            f" ORDER BY operator = '{RESCORE}' DESC, fitness DESC, eval_id LIMIT 1",
             list(run_ids),
         ).fetchone()
         if row is None:
@@ -866,30 +1071,40 @@ class Store:
         keys = ("eval_id", "run_id", "generation", "idx", "expr", "fitness")
         out = dict(zip(keys, row[:6]))
         out["components"] = json.loads(row[6])
+        if row[8] == RESCORE:  # what the search selected it at: the winner's curse's other end
+            (pick,) = json.loads(row[7])
+            out["selected"] = {"eval_id": int(pick), "fitness": self._fitness(int(pick))}
         return out
+
+    def _fitness(self, eval_id: int) -> float:
+        return float(self._conn.execute("SELECT fitness FROM evaluations WHERE eval_id = ?",
+                                        (eval_id,)).fetchone()[0])
 
     @_translated
     def evaluation_scores(self, run_ids: Sequence[int]) -> list[dict[str, Any]]:
-        """Every evaluation of the runs as ``{eval_id, expr, canonical_key, fitness}``, in
-        eval_id order (what experiment V chooses its candidates from)."""
+        """Every population member of the runs as ``{eval_id, expr, canonical_key, fitness}``,
+        in eval_id order (what experiment V chooses its candidates from)."""
         if not run_ids:
             return []
         marks = ",".join("?" * len(run_ids))
         rows = self._conn.execute(
-            "SELECT eval_id, expr, canonical_key, fitness FROM evaluations"
-            f" WHERE run_id IN ({marks}) ORDER BY eval_id", [int(i) for i in run_ids],
+            "SELECT eval_id, expr, canonical_key, fitness FROM evaluations e"
+            f" WHERE run_id IN ({marks}) AND {SEARCH_ROWS} ORDER BY eval_id",
+            [int(i) for i in run_ids],
         ).fetchall()
         keys = ("eval_id", "expr", "canonical_key", "fitness")
         return [dict(zip(keys, row)) for row in rows]
 
     @_translated
     def count_evaluations(self, run_ids: Sequence[int]) -> tuple[int, int]:
-        """``(evaluations, reused)`` over the runs."""
+        """``(evaluations, reused)`` of the runs' populations (baseline and re-score rows not
+        counted)."""
         if not run_ids:
             return 0, 0
         marks = ",".join("?" * len(run_ids))
         n, reused = self._conn.execute(
-            f"SELECT COUNT(*), COALESCE(SUM(1 - trained), 0) FROM evaluations WHERE run_id IN ({marks})",
+            "SELECT COUNT(*), COALESCE(SUM(1 - trained), 0) FROM evaluations e"
+            f" WHERE run_id IN ({marks}) AND {SEARCH_ROWS}",
             list(run_ids),
         ).fetchone()
         return int(n), int(reused)

@@ -195,23 +195,38 @@ def test_memory_estimate_uses_the_envs_obs_size_and_actions() -> None:
     def mlp(sizes):
         return sum(a * b + b for a, b in zip(sizes, sizes[1:]))
 
+    def sizes(t, row):
+        """The terms of one fitness run's sizes (minibatch, records, episodes)."""
+        steps = t.total_timesteps
+        episodes = resources.EPISODE_BYTES * (steps // resources.EPISODE_STEPS)
+        if t.algo == "ppo":
+            p = t.ppo
+            return (resources.ACTIVATION_BYTES * 2 * sum(p.hidden) * p.minibatch_size
+                    + resources.RECORD_BYTES * t.phases + episodes)
+        d = t.dqn
+        return (d.batch_size * (row + resources.ACTIVATION_BYTES * 2 * sum(d.hidden))
+                + resources.ROLLOUT_STEP_BYTES * d.num_envs * d.train_frequency
+                + resources.RECORD_BYTES * (steps // d.num_envs // d.train_frequency + 1)
+                + episodes)
+
     cfg = load_config(options={"env": "Acrobot-v1", "training.algo": "dqn"})
     d = cfg.training.dqn
     expected = (resources.AGENT_BYTES + resources.PARAM_BYTES * 2 * mlp((6, *d.hidden, 3))
-                + 4 * (2 * 6 + 3) * d.buffer_size)
+                + 4 * (2 * 6 + 3) * d.buffer_size + sizes(cfg.training, 4 * (2 * 6 + 3)))
     assert resources.estimate_memory(cfg).agent_bytes == expected
     cfg = load_config(options={"env": "MountainCar-v0"})
     p = cfg.training.ppo
     expected = (resources.AGENT_BYTES + resources.PARAM_BYTES * (
         mlp((2, *p.hidden, 3)) + mlp((2, *p.hidden, 1)))
-        + resources.ROLLOUT_STEP_BYTES * p.num_envs * p.num_steps)
+        + resources.ROLLOUT_STEP_BYTES * p.num_envs * p.num_steps + sizes(cfg.training, 0))
     assert resources.estimate_memory(cfg).agent_bytes == expected
     # CartPole: 4 inputs, 2 actions, 44-byte replay rows, as always
     cart = load_config(options={"training.algo": "dqn"})
     d = cart.training.dqn
     assert resources.estimate_memory(cart).agent_bytes == (
         resources.AGENT_BYTES + resources.PARAM_BYTES * 2 * mlp((4, *d.hidden, 2))
-        + resources.REPLAY_ROW_BYTES * d.buffer_size)
+        + resources.REPLAY_ROW_BYTES * d.buffer_size
+        + sizes(cart.training, resources.REPLAY_ROW_BYTES))
 
 
 def test_expr_show_reads_an_envs_variables() -> None:

@@ -194,7 +194,7 @@ def test_wal_store_in_a_read_only_folder_is_analysed_without_writing(tmp_path: P
         assert "raw:        mul(theta, theta)" in out.output
         result = CliRunner().invoke(analyze, [str(db), "--stats", *FAST])
         assert result.exit_code == 0, result.output
-        assert "2 runs, 3 evaluations, 1 trainings" in result.output
+        assert "2 runs, 3 evaluations, 1 training," in result.output
         assert listing(archive) == before  # no -shm, no -wal, the store byte for byte
 
 

@@ -53,7 +53,7 @@ def test_usage_error_of_the_installed_script_is_one_line() -> None:
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.splitlines() == [
-        "Error: Invalid value for '--steps': 0 is not in the range x>=1."]
+        "Error: Invalid value for '--steps': 0 is not in the range 1<=x<=10000000000."]
 
 
 def test_env_typo_suggests_the_closest_variant() -> None:

@@ -16,15 +16,26 @@ activations), plus 44 bytes per DQN replay transition. The estimate is
 
     processes x 240 MiB + agents training at once x (1 MiB + 32 B x network parameters
                                                       + 128 B x PPO rollout steps
-                                                      + 4 B x (2 D + 3) x DQN buffer_size)
+                                                      + 4 B x (2 D + 3) x DQN buffer_size
+                                                      + the sizes of one training)
 
 where the network parameters count the environment's observation size D and action count
 (:class:`symreward.envs.spec.EnvSpec`; CartPole: D = 4, 2 actions, 44 B per transition), the
 processes are the driver plus its local workers, and the agents training at once
 are ``min(population, max_batch)`` in-process, ``min(population, workers x max_batch)`` over
-local workers, none on a Ray cluster elsewhere. The defaults (PPO, in-process) come to 0.32
-GiB; the thesis's 500 x 15 with ``--backend processes`` on 16 CPUs to 4.6 GiB (PPO) and 4.8
-GiB (DQN).
+local workers, none on a Ray cluster elsewhere. The sizes of one training
+(:func:`training_bytes`, N env steps) add per agent
+
+    16 B x hidden units x minibatch rows (PPO: 2 networks; DQN: batch_size rows, online and
+    target network, plus each row) + 128 B x DQN rollout steps (num_envs x train_frequency)
+    + 16 B x updates (PPO) or trains (DQN) + 24 B x N / 4 (finished episodes)
+    + with evaluation: episodes x (512 B + 16 B x (N / eval_every + 1))
+
+The defaults (PPO, in-process) come to 0.36 GiB; the thesis's 500 x 15 with ``--backend
+processes`` on 16 CPUs to 5.0 GiB (PPO) and 5.2 GiB (DQN). ``symreward train`` (and
+``symreward.train``) check one process training all its seeds at once
+(:func:`check_training_memory`): the default 20 seeds x 500,000 steps come to 0.33 GiB (PPO)
+and 0.35 GiB (DQN), 4,096 seeds (the most it takes) to 19 GiB and 24 GiB.
 """
 
 from __future__ import annotations
@@ -43,6 +54,9 @@ __all__ = [
     "AGENT_BYTES",
     "MemoryEstimate",
     "estimate_memory",
+    "training_bytes",
+    "estimate_training_memory",
+    "check_training_memory",
     "available_memory",
     "local_workers",
     "check_device",
@@ -64,6 +78,19 @@ REPLAY_ROW_BYTES: int = 44
 of D values makes rows of 2 D + 3 float32 (:func:`replay_row_bytes`)."""
 OBS_DIM: int = 4
 """CartPole's observation (x, v, theta, omega), the default input size of the networks."""
+ACTIVATION_BYTES: int = 16
+"""Per hidden unit per minibatch row: fp32 pre- and post-activation, its gradient, a bf16 copy."""
+RECORD_BYTES: int = 16
+"""Per PPO update or DQN train of an agent: two float32 loss records and the int64 step."""
+EPISODE_BYTES: int = 24
+"""Per finished episode: its end step, length (int64) and return (float64)."""
+EPISODE_STEPS: int = 4
+"""At most one finished episode per this many env steps: CartPole's shortest episodes (one
+action throughout) last 8 steps, a heavier gravity or a shorter pole shortens them."""
+EVAL_EPISODE_BYTES: int = 512
+"""Per greedy episode of one evaluation (all run at once): its env, noise, length and return."""
+EVAL_RECORD_BYTES: int = 16
+"""Per greedy episode per evaluation point kept in the curve: length (int64), return (float64)."""
 
 _GIB = 2**30
 _MIB = 2**20
@@ -113,18 +140,41 @@ def _env_sizes(env: Any) -> tuple[int, int]:
     return spec.obs_dim, spec.num_actions
 
 
-def _agent_bytes(training: Any, env: Any = "CartPole") -> int:
+def training_bytes(algo: str, hyper: Any, *, steps: int, env: Any = "CartPole",
+                   evaluation: Any = None) -> int:
+    """One agent of a training batch: ``hyper`` (:class:`symreward.hyperparams.PPOHyperparams` /
+    ``DQNHyperparams``, or a training config) over ``steps`` env steps on ``env``, with the
+    periodic greedy ``evaluation`` (an :class:`symreward.hyperparams.EvalConfig`; None: none).
+    See the module docstring."""
     obs_dim, actions = _env_sizes(env)
-    if training.algo == "ppo":
-        p = training.ppo
+    steps = int(steps)
+    if algo == "ppo":
+        p = hyper
         params = (_mlp_params(p.hidden, actions, obs_dim)
                   + _mlp_params(p.hidden, 1, obs_dim))  # actor and critic
         data = ROLLOUT_STEP_BYTES * p.num_envs * p.num_steps
+        rows = p.num_envs * p.num_steps // p.num_minibatches
+        batch = ACTIVATION_BYTES * 2 * sum(p.hidden) * rows
+        updates = steps // (p.num_envs * p.num_steps)
     else:
-        d = training.dqn
+        d = hyper
         params = 2 * _mlp_params(d.hidden, actions, obs_dim)  # online and target network
-        data = replay_row_bytes(obs_dim) * d.buffer_size
-    return AGENT_BYTES + PARAM_BYTES * params + data
+        data = (replay_row_bytes(obs_dim) * d.buffer_size
+                + ROLLOUT_STEP_BYTES * d.num_envs * d.train_frequency)
+        batch = d.batch_size * (replay_row_bytes(obs_dim) + ACTIVATION_BYTES * 2 * sum(d.hidden))
+        updates = steps // d.num_envs // d.train_frequency + 1
+    records = RECORD_BYTES * updates + EPISODE_BYTES * (steps // EPISODE_STEPS)
+    if evaluation is not None:
+        points = steps // evaluation.every + 1
+        records += evaluation.episodes * (EVAL_EPISODE_BYTES + EVAL_RECORD_BYTES * points)
+    return AGENT_BYTES + PARAM_BYTES * params + data + batch + records
+
+
+def _agent_bytes(training: Any, env: Any = "CartPole") -> int:
+    """One agent of a fitness run of ``training`` (a :class:`symreward.config.TrainingConfig`;
+    fitness runs never evaluate)."""
+    return training_bytes(training.algo, getattr(training, training.algo),
+                          steps=training.total_timesteps, env=env)
 
 
 def _ray_is_local(training: Any) -> bool:
@@ -225,13 +275,47 @@ def check_memory(cfg: Any, *, available: int | None = None) -> None:
         return
     knobs = "training.workers, training.max_batch"
     if cfg.training.algo == "dqn":
-        knobs += ", training.dqn.buffer_size"
+        knobs += ", training.dqn.buffer_size, training.dqn.batch_size"
     raise ConfigError(
         "",
         f"the run needs ~{need.total_bytes / _GIB:.1f} GiB ({need.describe()}), this machine "
         f"has {available / _GIB:.1f} GiB available; lower {knobs}",
         name_key=False,
     )
+
+
+def estimate_training_memory(algo: str, hyper: Any, *, agents: int, steps: int,
+                             env: Any = "CartPole", evaluation: Any = None) -> MemoryEstimate:
+    """The memory of one process training ``agents`` agents at once (``symreward train``: one
+    per seed) with ``hyper`` over ``steps`` env steps each (see :func:`training_bytes`)."""
+    return MemoryEstimate(processes=1, agents=int(agents),
+                          agent_bytes=training_bytes(algo, hyper, steps=steps, env=env,
+                                                     evaluation=evaluation))
+
+
+def check_training_memory(algo: str, hyper: Any, *, agents: int, steps: int,
+                          env: Any = "CartPole", evaluation: Any = None,
+                          knobs: str = "seeds, steps", available: int | None = None) -> None:
+    """Refuse a training whose :func:`estimate_training_memory` exceeds ``available`` bytes
+    (default: :func:`available_memory`; no check when that is unknown).
+
+    Args:
+        knobs: what to lower, as the caller names its arguments (``--seeds, --steps``).
+
+    Raises:
+        ValueError: one line with the estimate, its parts and the memory available.
+    """
+    if available is None:
+        available = available_memory()
+    if available is None:
+        return
+    need = estimate_training_memory(algo, hyper, agents=agents, steps=steps, env=env,
+                                    evaluation=evaluation)
+    if need.total_bytes <= available:
+        return
+    raise ValueError(
+        f"the training needs ~{need.total_bytes / _GIB:.1f} GiB ({need.describe()}), this "
+        f"machine has {available / _GIB:.1f} GiB available; lower {knobs}")
 
 
 def check_resources(cfg: Any) -> None:

@@ -8,7 +8,6 @@ plug in after :func:`run_training`, which returns everything a run needs to be r
 from __future__ import annotations
 
 import json
-import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -17,45 +16,12 @@ from typing import Any
 
 import click
 
-from symreward.hyperparams import FINAL_STEPS, EvalConfig
+from symreward.arguments import MAX_SEEDS, MAX_TRAIN_SEED, parse_seeds
+from symreward.hyperparams import FINAL_STEPS, MAX_EVAL_EPISODES, MAX_STEPS, EvalConfig
 
 __all__ = ["train", "parse_seeds", "resolve_shaping", "run_training", "TrainRun", "write_run_dir",
-           "store_run", "preset_hyperparams"]
-
-MAX_SEEDS = 4096
-MAX_TRAIN_SEED = 2**63 - 1
-"""Largest ``--seeds`` value: SQLite's INTEGER (where ``--db`` stores the seeds) and torch's
-int64 tensors hold at most ``2**63 - 1``; an agent's random streams use all 64 bits."""
-_SEED_PART = re.compile(r"([0-9]{1,19})(?:-([0-9]{1,19}))?")
-
-
-def parse_seeds(text: str) -> list[int]:
-    """'0-19', '3', '0,2,5-7' -> sorted unique list of seeds in [0, MAX_TRAIN_SEED].
-
-    Raises:
-        ValueError: malformed text, a descending range, a seed over MAX_TRAIN_SEED, or more
-            than MAX_SEEDS seeds.
-    """
-    seeds: set[int] = set()
-    parts = [p.strip() for p in text.split(",")]
-    if not text.strip() or any(not p for p in parts):
-        raise ValueError(f"bad seed range {text!r}: use e.g. '0-19', '7' or '0,3,10-12'")
-    for part in parts:
-        match = _SEED_PART.fullmatch(part)
-        if match is None:
-            raise ValueError(f"bad seed range {text!r}: {part!r} is not N or N-M with integers "
-                             f"in [0, {MAX_TRAIN_SEED}]")
-        lo = int(match[1])
-        hi = int(match[2]) if match[2] is not None else lo
-        if hi > MAX_TRAIN_SEED:
-            raise ValueError(f"bad seed range {text!r}: seeds must be at most {MAX_TRAIN_SEED} "
-                             "(2**63 - 1)")
-        if hi < lo:
-            raise ValueError(f"bad seed range {text!r}: {part!r} must be N-M with 0 <= N <= M")
-        if hi - lo + 1 + len(seeds) > MAX_SEEDS:
-            raise ValueError(f"bad seed range {text!r}: more than {MAX_SEEDS} seeds")
-        seeds.update(range(lo, hi + 1))
-    return sorted(seeds)
+           "store_run", "preset_hyperparams", "min_train_steps", "check_train_memory",
+           "MAX_SEEDS", "MAX_TRAIN_SEED"]
 
 
 def resolve_shaping(text: str, env: str | None = None) -> tuple[str, Any]:
@@ -227,6 +193,43 @@ def train_hyperparams(algo: str, preset: str | None, env: str | None = None) -> 
     return getattr(load_config(preset=preset, options={"env": env}).training, algo)
 
 
+def min_train_steps(algo: str, preset: str | None = None, env: str | None = None) -> int:
+    """The fewest env steps per agent a training of ``algo`` on ``env`` (None: CartPole) can
+    run: PPO's one rollout (512 for CartPole; the env's own ``num_envs x num_steps`` under its
+    RL Zoo settings elsewhere), 1 for DQN. ``train --steps`` and ``symreward.train`` share it.
+
+    Raises:
+        symreward.config.ConfigError: an unknown preset."""
+    if algo != "ppo":
+        return 1
+    from symreward.envs.spec import env_spec
+
+    if env is None or env_spec(env).is_cartpole:
+        return 512
+    hyper = train_hyperparams(algo, preset, env)
+    return hyper.num_envs * hyper.num_steps
+
+
+def check_train_memory(*, algo: str, env: str, seeds: int, steps: int, eval_config: Any = None,
+                       preset: str | None = None, knobs: str = "seeds, steps") -> None:
+    """Refuse, before anything is trained or written, a training of ``seeds`` agents at once
+    whose estimated memory does not fit this machine
+    (:func:`symreward.backends.resources.check_training_memory`). ``knobs``: what the message
+    tells the caller to lower.
+
+    Raises:
+        ValueError: one line with the estimate and the memory available.
+    """
+    from symreward.backends.resources import check_training_memory
+    from symreward.hyperparams import DQNHyperparams, PPOHyperparams
+
+    hyper = train_hyperparams(algo, preset, env)
+    if hyper is None:
+        hyper = PPOHyperparams() if algo == "ppo" else DQNHyperparams()
+    check_training_memory(algo, hyper, agents=seeds, steps=steps, env=env,
+                          evaluation=eval_config, knobs=knobs)
+
+
 def preset_hyperparams(algo: str, preset: str | None) -> Any:
     """The ``training.<algo>`` hyperparameters of preset ``preset`` (None: None, the defaults).
 
@@ -343,7 +346,9 @@ def store_run(run: TrainRun, path: Path, group_label: str) -> int:
 
 def _eval_config(every: int, episodes: int) -> Any:
     """``--eval-every`` / ``--eval-episodes`` as an EvalConfig (None: ``--eval-every 0``)."""
-    return EvalConfig(every=every, episodes=episodes) if every > 0 else None
+    from symreward.arguments import eval_config
+
+    return eval_config(every, episodes, names=("--eval-every", "--eval-episodes"))
 
 
 def _echo_seed_table(summary: dict[str, Any], *, shaped: bool) -> None:
@@ -386,20 +391,25 @@ def _rounding_note(steps: int, rollout: int) -> str:
 def _parse_clip(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
+    from symreward.arguments import check_clip
+
     try:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
         raise click.BadParameter(f"{text!r}: use LOW,HIGH, e.g. -1,1", param_hint="--shaping-clip") from None
-    if not lo <= hi:
-        raise click.BadParameter(f"{text!r}: LOW must be <= HIGH", param_hint="--shaping-clip")
-    return lo, hi
+    try:
+        return check_clip((lo, hi))
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: LOW must be <= HIGH", param_hint="--shaping-clip") from None
 
 
 @click.command("train")
 @click.option("--algo", type=click.Choice(["ppo", "dqn"]), default="ppo", show_default=True)
 @click.option("--env", "env_name", default="CartPole-v1", show_default=True,
               help="CartPole or a variant (ShortPole, HighGravity, CartPole-HeavyCart-v1, ...), "
-                   "MountainCar-v0 or Acrobot-v1 (with the RL Zoo's tuned settings).")
+                   "MountainCar-v0 or Acrobot-v1 (with the RL Zoo's tuned settings), or any "
+                   "gymnasium id with discrete actions as gym:ID (e.g. gym:Acrobot-v1 or a "
+                   "third-party id, through gymnasium's vector API; slower).")
 @click.option("--shaping", "shaping_text", default="none", show_default=True,
               help="'none', 'manual' (the environment's hand-made function: the thesis's for "
                    "CartPole) or an expression (prefix or infix) in the environment's variables.")
@@ -409,18 +419,21 @@ def _parse_clip(text: str | None) -> tuple[float, float] | None:
               show_default=True,
               help="additive: reward + f(s'); potential: reward + gamma*f(s') - f(s), f(terminal) = 0 "
                    "(Ng et al. 1999). A constant --shaping (e.g. -0.8) is the reward-scale control.")
-@click.option("--steps", type=click.IntRange(min=1), default=FINAL_STEPS, show_default=True,
+@click.option("--steps", type=click.IntRange(min=1, max=MAX_STEPS), default=FINAL_STEPS,
+              show_default=True,
               help="Env steps per seed. PPO trains whole rollouts of 512 env steps (4 envs x 128), "
                    "so --steps is rounded down to a multiple of 512 (with a note).")
 @click.option("--seeds", "seeds_text", default="0-19", show_default=True,
-              help="e.g. 0-19 or 0,3,7-9 (0 .. 2**63 - 1, at most 4096 seeds).")
+              help=f"e.g. 0-19 or 0,3,7-9 (0 .. 2**63 - 1, at most {MAX_SEEDS} seeds).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory for curves (npz, CSV), summary and resolved config (JSON).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
 @click.option("--device", default="cpu", show_default=True, help="torch device: cpu, cuda or cuda:N.")
-@click.option("--eval-every", type=click.IntRange(min=0), default=EvalConfig.every, show_default=True,
+@click.option("--eval-every", type=click.IntRange(min=0, max=MAX_STEPS), default=EvalConfig.every,
+              show_default=True,
               help="Greedy evaluation of every seed's policy every N env steps (0 = off).")
-@click.option("--eval-episodes", type=click.IntRange(min=1), default=EvalConfig.episodes,
+@click.option("--eval-episodes", type=click.IntRange(min=1, max=MAX_EVAL_EPISODES),
+              default=EvalConfig.episodes,
               show_default=True,
               help="Episodes per greedy evaluation (own seeded envs, unshaped).")
 @click.option("--db", "db_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -430,10 +443,15 @@ def _parse_clip(text: str | None) -> tuple[float, float] | None:
 @click.option("--preset", default=None, metavar="NAME",
               help="Train with a config preset's training.<algo> values, e.g. thesis (the "
                    "thesis's ARENA trainers; see symreward.presets).")
+@click.option("--tensorboard", "tensorboard_dir", default=None, metavar="DIR",
+              type=click.Path(file_okay=False, path_type=Path),
+              help="Write TensorBoard event files into DIR/seed<N>: each seed's learning "
+                   "curve, evaluation curve and update metrics (needs pip install "
+                   "'symreward[tensorboard]').")
 def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, shaping_mode: str,
           steps: int, seeds_text: str, out_dir: Path | None, as_json: bool, device: str,
           eval_every: int, eval_episodes: int, db_path: Path | None, group_label: str,
-          preset: str | None) -> None:
+          preset: str | None, tensorboard_dir: Path | None = None) -> None:
     """Train agents for several seeds at once (one population batch) and report per seed."""
     try:
         seeds = parse_seeds(seeds_text)
@@ -459,6 +477,14 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
     clip = _parse_clip(clip_text)
     if db_path is not None:
         _check_db(db_path)
+    if tensorboard_dir is not None:
+        from symreward.tracking import TrackingError, check_available, check_folder
+
+        try:
+            check_available("--tensorboard")
+            check_folder(tensorboard_dir, "--tensorboard")
+        except TrackingError as exc:
+            raise click.UsageError(str(exc)) from None
     from symreward.backends.resources import check_device
 
     try:
@@ -468,16 +494,16 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
     import torch
 
     torch.set_num_threads(1)
-    min_steps = 1
-    if algo == "ppo":
-        from symreward.envs.spec import env_spec
-
-        min_steps = 512
-        if not env_spec(env_name).is_cartpole:  # the env's own rollout (RL Zoo settings)
-            hyper = train_hyperparams(algo, preset, env_name)
-            min_steps = hyper.num_envs * hyper.num_steps
+    min_steps = min_train_steps(algo, preset, env_name)
     if steps < min_steps:
         raise click.BadParameter(f"PPO needs at least {min_steps} steps (one rollout)", param_hint="--steps")
+    evaluation = _eval_config(eval_every, eval_episodes)
+    try:
+        check_train_memory(algo=algo, env=env_name, seeds=len(seeds), steps=steps,
+                           eval_config=evaluation, preset=preset,
+                           knobs="--seeds, --steps" + (", --eval-episodes" if evaluation else ""))
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
     if algo == "ppo" and steps % min_steps:
         click.echo(_rounding_note(steps, min_steps), err=True)
 
@@ -494,9 +520,7 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
     try:
         run = run_training(algo=algo, env=env_name, shaping_tree=tree, shaping_label=label, seeds=seeds,
                            steps=steps, device=device, shaping_clip=clip, progress=progress,
-                           shaping_mode=shaping_mode, eval_config=_eval_config(eval_every,
-                                                                               eval_episodes),
-                           preset=preset)
+                           shaping_mode=shaping_mode, eval_config=evaluation, preset=preset)
     finally:
         bar.close()
     summary = run.summary()
@@ -505,6 +529,13 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
         summary["out"] = str(out_dir)
     if db_path is not None:
         summary["db"], summary["db_run_id"] = str(db_path), _store_or_refuse(run, db_path, group_label)
+    if tensorboard_dir is not None:
+        from symreward.tracking import write_training
+
+        write_training(tensorboard_dir, run.results,
+                       description=f"{algo} on {run.env}, shaping {label} ({shaping_mode}), "
+                                   f"{summary['total_steps']} steps per seed")
+        summary["tensorboard"] = str(tensorboard_dir)
     if as_json:
         click.echo(json.dumps(summary))
         return
@@ -522,5 +553,8 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
                f"(the earliest step each can register): {floors}")
     if out_dir is not None:
         click.echo(f"wrote {out_dir}")
+    if tensorboard_dir is not None:
+        click.echo(f"wrote TensorBoard events for {_count(len(seeds), 'seed')} into "
+                   f"{tensorboard_dir} (tensorboard --logdir {tensorboard_dir})")
     if db_path is not None:
         click.echo(f"stored as run {summary['db_run_id']} (group {group_label!r}) in {db_path}")

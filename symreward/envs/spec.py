@@ -40,10 +40,18 @@ def spec_from_record(name: str, record: Mapping[str, Any]) -> EnvSpec:
     taken as ``-episode_limit`` (the analysis's floor for runs with no curve).
 
     Raises:
-        ValueError: a record that is not such an object (one line).
+        ValueError: a record that is not such an object (one line), e.g. whose variables are not
+            identifiers the expression language can name (:func:`symreward.expr.pset.
+            check_variable_names`).
     """
+    from symreward.expr.names import ACTION_NAME
+    from symreward.expr.variables import check_variable_names
+
     try:
-        variables = tuple(str(v) for v in record["variables"])
+        if not isinstance(record["variables"], (list, tuple)):
+            raise TypeError(f"variables must be a list, got {record['variables']!r}")
+        check_variable_names([*record["variables"], ACTION_NAME])
+        variables = tuple(record["variables"])
         low = tuple(float(v) for v in record["low"])
         high = tuple(float(v) for v in record["high"])
         limit = int(record["episode_limit"])

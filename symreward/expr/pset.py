@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import keyword
 import random
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
@@ -19,7 +18,8 @@ from typing import Any, Mapping, Sequence
 from deap import gp
 
 from .names import ACTION_NAME, ERC_NAME
-from .primitives import PRIMITIVES
+from .primitives import EXTENDED, PRIMITIVES
+from .variables import check_variable_names
 
 CARTPOLE_VARIABLES: tuple[str, ...] = ("x", "v", "theta", "omega")
 MANUAL_SHAPING: str = "sub(1, div(add(abs(div(theta, 0.2095)), abs(div(x, 2.4))), 2))"
@@ -36,6 +36,58 @@ DIVISIONS: tuple[str, ...] = tuple(PRIMITIVE_SETS)
 #: the reading set: every primitive of the language (both divisions), for parsing stored or user
 #: text whose set is not known; never offered to the GP.
 ANY_DIVISION: str = "any"
+
+#: ``search.primitives``' default: the thesis's set, ``div`` standing for the division that
+#: ``search.division`` picks (``div`` or the thesis's ``adiv``).
+DEFAULT_PRIMITIVES: tuple[str, ...] = ("add", "sub", "mul", "div", "pow", "neg", "abs")
+#: What ``search.primitives`` may name: the thesis's set and the extended language (protected
+#: sin, cos, exp, log, tanh, min, max; :mod:`.primitives`).
+SEARCH_PRIMITIVES: tuple[str, ...] = DEFAULT_PRIMITIVES + EXTENDED
+
+
+def check_primitives(names: Sequence[Any]) -> tuple[str, ...]:
+    """``search.primitives`` checked: a non-empty list of distinct names of
+    :data:`SEARCH_PRIMITIVES`. Returns them as a tuple.
+
+    Raises:
+        ValueError: naming the first problem and the names allowed.
+    """
+    names = tuple(names)
+    allowed = ", ".join(SEARCH_PRIMITIVES)
+    if not names:
+        raise ValueError(f"must name at least one primitive (allowed: {allowed})")
+    for name in names:
+        if name == "adiv":
+            raise ValueError("'adiv' is chosen by search.division = \"thesis\"; list 'div' "
+                             "(it stands for the division search.division picks)")
+        if name not in SEARCH_PRIMITIVES:
+            raise ValueError(f"unknown primitive {name!r} (allowed: {allowed})")
+    if len(set(names)) != len(names):
+        raise ValueError(f"names a primitive twice: {list(names)}")
+    return names
+
+
+def is_default_primitives(names: Sequence[str] | None) -> bool:
+    """Whether ``names`` (``search.primitives``; None: not given) is the thesis's set, in any
+    order."""
+    return names is None or set(names) == set(DEFAULT_PRIMITIVES)
+
+
+def search_primitive_names(division: str = "signed",
+                           primitives: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The primitive names the GP evolves with: ``division``'s set (:func:`primitive_names`)
+    reduced or extended to ``primitives`` (``search.primitives``; None: the thesis's set), in the
+    language's order whatever the list's order, so one set always draws the same trees.
+
+    Raises:
+        ValueError: an unknown division or a bad list (:func:`check_primitives`).
+    """
+    base = primitive_names(division)
+    if division == ANY_DIVISION or is_default_primitives(primitives):
+        return base
+    chosen = set(check_primitives(primitives))
+    kept = [n for n in base if ("div" if n == "adiv" else n) in chosen]
+    return tuple(kept + [n for n in EXTENDED if n in chosen])
 
 
 def random_constant() -> float:
@@ -56,26 +108,22 @@ def primitive_names(division: str = "signed") -> tuple[str, ...]:
 def make_pset(
     variables: Sequence[str] = CARTPOLE_VARIABLES, *, with_action: bool = False,
     division: str = "signed", set_name: str = "symreward",
+    primitives: Sequence[str] | None = None,
 ) -> gp.PrimitiveSet:
     """Build a primitive set with the protected operators and one terminal per variable.
 
     Terminals are ``variables`` in order (the column order of evaluated states), then ``action``
     when ``with_action``, then the ephemeral constant generator. ``division`` picks the operators
     (see :func:`primitive_names`): ``signed`` (``div``, the default), ``thesis`` (``adiv``) or
-    ``any`` (both; for reading text only). ``set_name``: the set's name. Safe to call any number of
-    times.
+    ``any`` (the whole language; for reading text only). ``primitives``: ``search.primitives``
+    (:func:`search_primitive_names`; None: the thesis's set). ``set_name``: the set's name. Safe
+    to call any number of times.
     """
-    ops = primitive_names(division)
+    ops = search_primitive_names(division, primitives)
     names = list(variables)
     if with_action:
         names.append(ACTION_NAME)
-    if len(set(names)) != len(names):
-        raise ValueError(f"variable names must be unique, got {names}")
-    for name in names:
-        if not name.isidentifier() or keyword.iskeyword(name):
-            raise ValueError(f"variable name {name!r} is not an identifier")
-        if name in PRIMITIVES or name == ERC_NAME:
-            raise ValueError(f"variable name {name!r} clashes with an operator name")
+    check_variable_names(names)
     pset = gp.PrimitiveSet(set_name, len(names))
     for name in ops:
         arity, func, _kernel = PRIMITIVES[name]
@@ -128,22 +176,30 @@ def _set_name(env: str) -> str:
     return "symreward" if env == "CartPole" else f"symreward:{env}"
 
 
-def gp_pset(division: str = "signed", env: Any = None) -> gp.PrimitiveSet:
-    """The cached set the GP evolves with under ``search.division = division`` for ``env``
-    (None / CartPole, ``signed``: :func:`default_pset`). Do not modify it."""
+def gp_pset(division: str = "signed", env: Any = None,
+            primitives: Sequence[str] | None = None) -> gp.PrimitiveSet:
+    """The cached set the GP evolves with under ``search.division = division`` and
+    ``search.primitives = primitives`` (None: the thesis's set) for ``env`` (None / CartPole,
+    ``signed``, the thesis's set: :func:`default_pset`). Do not modify it."""
     name = env_name(env)
-    return _gp_pset(division, name, env_variables(name))
+    ops = None if is_default_primitives(primitives) else tuple(  # one key per set
+        "div" if n == "adiv" else n for n in search_primitive_names(division, primitives))
+    return _gp_pset(division, name, env_variables(name), ops)
 
 
 # Keyed by the variables too: an adapted env's names can come from the config
 # (``env_variables``), so one spec name does not always mean one set of variables.
 @functools.lru_cache(maxsize=None)
-def _gp_pset(division: str, env: str, variables: tuple[str, ...]) -> gp.PrimitiveSet:
+def _gp_pset(division: str, env: str, variables: tuple[str, ...],
+             ops: tuple[str, ...] | None = None) -> gp.PrimitiveSet:
     if division == ANY_DIVISION:
         raise ValueError("the reading set (both divisions) is not a GP set")
     if env == "CartPole":
-        return default_pset() if division == "signed" else make_pset(CARTPOLE_VARIABLES, division=division)
-    return make_pset(variables, division=division, set_name=_set_name(env))
+        if ops is None:
+            return (default_pset() if division == "signed"
+                    else make_pset(CARTPOLE_VARIABLES, division=division))
+        return make_pset(CARTPOLE_VARIABLES, division=division, primitives=ops)
+    return make_pset(variables, division=division, set_name=_set_name(env), primitives=ops)
 
 
 def reading_pset(with_action: bool = False, env: Any = None) -> gp.PrimitiveSet:

@@ -51,7 +51,8 @@ def validate_config(cfg: RunConfig) -> None:
                           f"{', '.join(ENV_SPECS)}), got {cfg.training.backend!r}")
     for i, text in enumerate(cfg.search.seed_exprs):
         try:
-            parse_expr(text, gp_pset(cfg.search.division, env=cfg.env))
+            parse_expr(text, gp_pset(cfg.search.division, env=cfg.env,
+                                     primitives=cfg.search.primitives))
         except ExprError as exc:
             raise ConfigError(f"search.seed_exprs[{i}]", f"{text!r}: {exc}") from None
     _check_tree_limits(cfg)
@@ -134,10 +135,28 @@ def _refuse(store: Store, cfg: RunConfig, kind: Kind, mine: Sequence[RunInfo], *
             shown = "; ".join(f"{k}: stored {a!r}, given {b!r}" for k, a, b in diffs[:5])
             more = f" (and {len(diffs) - 5} more)" if len(diffs) > 5 else ""
             hint = set_items((k, a) for k, a, _ in diffs if a is not None)
+            env = next((a for k, a, _ in diffs if k == "env"), None)
             raise StoreError(
                 f"--resume: the config differs from the one stored with run {run.run_id}: "
                 f"{shown}{more}" + (f"; to resume it, add {hint}" if hint else "")
+                + _import_warning(env)
             )
+
+
+def _import_warning(env: object) -> str:
+    """What the user should know before taking a stored ``env`` from a hint: a ``module:id``
+    name (gymnasium's form, optionally after ``gym:``) imports ``module``, which runs its code.
+    The store names it, so the user decides whether to trust it; ``""`` for other names."""
+    if not isinstance(env, str):
+        return ""
+    from symreward.envs.adapter import GYM_PREFIX
+
+    module = env.removeprefix(GYM_PREFIX).rpartition(":")[0].strip()
+    if not module:
+        return ""
+    return (f" (note: env {env!r} names the Python module {module!r}, which symreward will "
+            f"then import, running its code; the store chose that module, so add the option "
+            "only if you trust it)")
 
 
 def open_runs(store: Store, cfg: RunConfig, kind: Kind, *, resume: bool) -> list[RunInfo]:
