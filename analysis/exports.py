@@ -51,13 +51,38 @@ CAPTIONS = {
         "share their training seeds the paired sign test (which arm reached the threshold "
         "first, per shared seed: the log-rank test stratified by seed), Holm-corrected over "
         "the family named, per metric; speedup of new over base (ratio of KM medians, ratio "
-        "of ERTs; 95% bootstrap CI; '>' marks a lower bound). A metric cannot register before its floor, so "
+        "of ERTs; 95% percentile bootstrap CI, not Holm-adjusted, resampling seeds jointly in "
+        "both arms where they are paired by seed ('CI bootstrap: paired'), else each arm on "
+        "its own; '>' marks a lower bound). A metric cannot register before its floor, so "
         "no speedup above base / floor ('max shown') can appear: 'at least' marks a speedup "
-        "at that limit; n/a: the new group never reached the threshold.",
+        "whose estimate is at that limit, '(capped)' a CI cut back to it; n/a: the new group "
+        "never reached the threshold. TOST: two one-sided t tests on log steps to threshold "
+        "(paired over the shared seeds, else Welch) that the speedup lies within "
+        "[1/1.1, 1.1] (+-10%, symmetric on the log scale), Holm-corrected like p; "
+        "'withheld' where a run that never reached the threshold leaves a difference unknown. "
+        "Verdict: faster / slower where the test rejects after Holm, equivalent within 10% "
+        "where the TOST does, else inconclusive.",
+    "convergence_power":
+        "Minimum detectable speedup of each convergence comparisons table: the smallest "
+        "speedup over the base group its test detects with 80% power at alpha / m, m the "
+        "size of its Holm family (Bonferroni, Holm's first step: conservative for the later "
+        "steps). Paired by seed: the paired sign test simulated from the base group's own "
+        "runs (2000 simulated experiments, new arm = independently drawn base runs with "
+        "their steps divided by the speedup; runs that never reached the threshold stay "
+        "censored); unpaired: the normal approximation on log steps with the base group's "
+        "SD. 'none': no speedup up to 1000x (too few seeds for alpha / m, or too many "
+        "censored runs).",
     "reward_scale_controls":
         "Reward-scale controls: does a shaping function beat both no shaping and a constant "
         "with its mean shaping term? Kaplan-Meier median steps to threshold per convergence "
-        "metric; log-rank p-values, Holm-corrected; 'censored': the median was not reached.",
+        "metric; p-values of the paired sign test over the shared seeds where the groups "
+        "are paired by seed, else of the log-rank test, Holm-corrected; 'censored': the "
+        "median was not reached.",
+    "winners_curse":
+        "Winner's curse: each run's best distinct trees re-scored on held-out seeds the search "
+        "never trained with (search.rescore_top, search.rescore_seeds); selected at: the "
+        "fitness the search selected them at; gap: selected minus re-scored (how much of the "
+        "selected score was the seeds' luck); the run's pick is its best re-scored tree.",
     "fitness_validity":
         "Fitness validity (experiment V): Spearman's rank correlation between each fitness "
         "setting (schedule, fitness-run steps) and the candidates' final trainings, with a "
@@ -166,20 +191,32 @@ def _family_metric(r: Row) -> str:
 
 
 def _speedup(name: str) -> Callable[[Row], Any]:
-    """A speedup cell from the report's numbers, in the meaning of stats.Speedup.text."""
+    """A speedup cell from the report's numbers, in the meaning of stats.Estimate.text: 'at
+    least <estimate>' only where the estimate itself is a speedup at the metric's limit
+    (``floor_limited``), CI ends already capped at that limit, marked '(capped)'."""
     def cell(r: Row) -> Any:
         if r.get(f"speedup_{name}") == "n/a" or r.get(f"speedup_{name}_estimate") is None:
             return "n/a"
         est = r[f"speedup_{name}_estimate"]
         low, high = r.get(f"speedup_{name}_ci_low"), r.get(f"speedup_{name}_ci_high")
-        limit = r.get(f"max_speedup_{name}")
         if r.get(f"speedup_{name}_floor_limited"):
-            at_limit = limit is not None and est >= limit * (1.0 - 1e-9)
-            return Bound("at least ", est if at_limit or low is None else low)
+            return Bound("at least ", est)
         if not r.get(f"speedup_{name}_bounded", True):
             return Bound("> ", r.get(f"speedup_{name}_lower_bound"))
+        if r.get(f"speedup_{name}_ci_capped") and low is not None and high is not None:
+            return (est, low, high, "(capped)")
         return (est, low, high)
     return cell
+
+
+def _mde(r: Row) -> Any:
+    """The minimum detectable speedup, or 'none' where none up to 1000x is."""
+    return r.get("mde_speedup") if r.get("mde_speedup") is not None else "none"
+
+
+def _tost(r: Row) -> Any:
+    """The TOST's Holm p, or its note's reason ('withheld') where it was not run."""
+    return "withheld" if r.get("tost_note") else r.get("tost_p_holm")
 
 
 def _limit(name: str) -> Callable[[Row], Any]:
@@ -308,7 +345,24 @@ def _table_specs(report: Mapping[str, Any]) -> dict[str, tuple[list[Mapping[str,
             Column("speedup (median)\n[95% CI]", _speedup("median"), "num"),
             Column("max\nshown", _limit("median"), "num"),
             Column("speedup (ERT)\n[95% CI]", _speedup("ert"), "num"),
-            Column("max\nshown", _limit("ert"), "num")]),
+            Column("max\nshown", _limit("ert"), "num"),
+            Column("CI\nbootstrap", _get("speedup_bootstrap"), shared=True),
+            Column("TOST p\n(Holm)", _tost, "p"),
+            Column("verdict", _get("verdict"))]),
+        "convergence_power": (tr.get("convergence_power", []), [
+            Column("base", _member("base")), Column("seeds", _get("mde_n"), "int"),
+            Column("Holm family", holm_text, shared=True),
+            Column("alpha / m", _get("mde_level"), "num"),
+            Column("power", _get("mde_power"), "rate", shared=True),
+            Column("min. detectable\nspeedup", _mde, "num"),
+            Column("method", _get("mde_method"), shared=True)]),
+    "winners_curse": (report.get("selection", {}).get("picks", []), [
+            Column("group", _get("group"), shared=True), Column("run", _get("run_id"), "int"),
+            Column("held-out\nseeds", _get("seeds"), "int"),
+            Column("selected\nat", _get("selected"), "num"),
+            Column("re-scored", _get("rescored"), "num"),
+            Column("gap", _get("gap"), "num"),
+            Column("run's\npick", lambda r: "yes" if r.get("is_pick") else "")]),
     "fitness_validity": (report.get("validity", {}).get("table", []), [
             Column("fitness setting", _get("setting"), "text", 0.15),
             Column("candi-\ndates", _get("n"), "int"),
@@ -319,8 +373,9 @@ def _table_specs(report: Mapping[str, Any]) -> dict[str, tuple[list[Mapping[str,
             Column("KM median", _km("km_median_group"), "num"),
             Column("KM median\n(constant)", _km("km_median_control"), "num"),
             Column("KM median\n(none)", _km("km_median_baseline"), "num"),
-            Column("p vs none\n(Holm)", _get("logrank_p_holm_baseline"), "p"),
-            Column("p vs const.\n(Holm)", _get("logrank_p_holm_control"), "p"),
+            Column("test", _get("test"), shared=True),
+            Column("p vs none\n(Holm)", _get("p_holm_baseline"), "p"),
+            Column("p vs const.\n(Holm)", _get("p_holm_control"), "p"),
             Column("Holm family", holm_text, shared=True),
             Column("gain is", _get("verdict"))]),
     }
@@ -359,7 +414,8 @@ def _grouped(records: list[Mapping[str, Any]], section: Callable[[Row], str] | N
 _SECTIONS = {"evolution_comparisons": _family, "training_comparisons": _family_measure,
              "training_summary": _family, "convergence": _family, "diversity": _family,
              "bloat": _family, "fitness_validity": _algorithm_score,
-             "convergence_comparisons": _family_metric, "reward_scale_controls": _family_metric}
+             "convergence_comparisons": _family_metric, "reward_scale_controls": _family_metric,
+             "convergence_power": _family_metric}
 
 
 def write_figures(
@@ -381,6 +437,7 @@ def write_figures(
     - ``fitness_validity_<algo>.png``: experiment V's fitness against the final KM median steps
       to threshold, one panel per fitness setting (:func:`_validity_figures`);
     - ``diversity.png``, ``bloat.png``: measures over generations per group;
+    - ``pareto_<group>.png``: each run's size / fitness Pareto front (:mod:`analysis.pareto`);
     - ``best_tree.png``: the best expression's tree.
     """
     directory = Path(directory)
@@ -415,6 +472,14 @@ def write_figures(
         written.append(figures.over_generations(
             table, ["size_mean", "size_max", "depth_mean", "bloat", "size_fitness_cov"],
             directory / "bloat.png", title="size and bloat"))
+    front = report.get("pareto", [])
+    for label in dict.fromkeys(r["group_label"] for r in front):
+        runs: dict[int, list[tuple[int, float]]] = {}
+        for r in front:
+            if r["group_label"] == label:
+                runs.setdefault(int(r["run_id"]), []).append((int(r["size"]), float(r["fitness"])))
+        written.append(figures.pareto_fronts(runs, directory / f"pareto_{slug(str(label))}.png",
+                                             title=f"size / fitness Pareto front: {label}"))
     drawable = [r for r in report["best_expressions"] if r.get("status") != "invalid"]
     if drawable:
         best = drawable[0]

@@ -104,7 +104,9 @@ class Column:
 
     ``value`` maps a record to the cell: None (``--``), a number (written as ``kind`` says), a
     tuple ``(estimate, low, high)`` (``"est [low, high]"``, each written as ``kind`` says; a
-    None bound leaves the CI out) or a string (a finished text such as ``"n/a"``, escaped).
+    None bound leaves the CI out; a fourth item is a note written after the CI, escaped:
+    ``(est, low, high, "(capped)")``) or a string (a finished text such as ``"n/a"``,
+    escaped).
     ``header`` is plain text; ``"\\n"`` breaks it into lines. ``width``: a fraction of the line
     width for a wrapping column (expressions), None for a column as wide as its widest cell.
     """
@@ -184,11 +186,12 @@ def _publication_cell(value: Any, column: Column) -> str:
     if column.kind == "text":
         return "--" if value is None else latex_escape(str(value))
     if isinstance(value, tuple):
-        est, low, high = value
+        est, low, high, *note = value
         if low is None or high is None:
             return _number(est, column.kind)
+        after = "".join(" " + latex_escape(str(n)) for n in note)
         return (f"{_number(est, column.kind)} "
-                f"[{_number(low, column.kind)}, {_number(high, column.kind)}]")
+                f"[{_number(low, column.kind)}, {_number(high, column.kind)}]{after}")
     return _number(value, column.kind)
 
 

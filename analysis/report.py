@@ -5,7 +5,15 @@ holds every number a table shows. Sections:
 
 - ``store``: path, schema version, counts, runs still being written;
 - ``runs`` and ``groups``: one record per run / group label;
-- ``best_expressions``: the best distinct expressions with forms, components and origin;
+- ``best_expressions``: the best distinct expressions with forms, components and origin (and,
+  scored against the unshaped baseline, ``baseline`` and ``gain``);
+- ``baseline``: per search run scored against the unshaped baseline (``fitness.relative``),
+  its best tree's score, the baseline's on the same seeds and the gain (``runs``); where the
+  no-shaping tree (0 and its equivalents) was evaluated, its rank (``no_shaping``); and
+  ``note``, where runs have no baseline on the same seeds, saying so and how to get one
+  (:mod:`analysis.baselines`);
+- ``pareto``: per run, the size / fitness Pareto front (for each size, the best fitness of any
+  tree at most that large, where it improves on every smaller size; :mod:`analysis.pareto`);
 - ``clusters``: ``behaviour`` and ``structure``, each a list of clusters;
 - ``diversity``: one record per (run, generation); ``diversity_by_group``: the mean over the
   runs of each group per generation;
@@ -16,12 +24,20 @@ holds every number a table shows. Sections:
   (``summary``: under the trailing-100 metric), ``convergence``: per group and convergence
   metric (trailing-100, trailing-10, eval; :mod:`symreward.convergence`) with the metric's
   floor, comparisons per family, and ``convergence_comparisons``: per family, metric and pair,
-  the log-rank test and speedups with the largest speedup the metric can show;
+  the log-rank test and speedups with the largest speedup the metric can show (CIs from a
+  bootstrap paired by seed where the test is paired, ``speedup_bootstrap``; ends capped at that
+  largest value, ``*_ci_capped``), a TOST of equivalence within +-10% (``tost_*``), the
+  verdict (faster / slower / equivalent within 10% / inconclusive) and the smallest speedup
+  the comparison could detect (``mde_*``), with ``convergence_power`` listing the latter per
+  table section;
 - ``warnings``: sections that could not be computed, and why.
 
 Groups come from ``runs.group_label``. A *family* is the set of groups whose labels agree up to
 the last ``/`` or ``-`` (``A1-0``, ``A1-1`` -> ``A1``; ``C/HighGravity/none``,
-``C/HighGravity/shaped`` -> ``C/HighGravity``); groups are only compared within a family. Each
+``C/HighGravity/shaped`` -> ``C/HighGravity``); groups are compared within a family, and a
+group alone in its family is also compared with the groups trained on exactly its seeds,
+whatever their labels (a family ``same seeds: none, abs_theta, mine``; a group compared with
+nothing gets a warning saying why, :func:`analysis.comparisons.seed_families`). Each
 comparison says which test it used and why (``test``, ``test_reason``: paired by seed where
 the groups share their seeds, :mod:`analysis.comparisons`), and Holm's correction runs over
 the ``holm_family`` option's families of one measure (default: per experiment), each adjusted
@@ -51,8 +67,8 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pandas as pd
 
-from symreward.analysis import clustering, comparisons, controls, curves, diversity, expressions
-from symreward.analysis import stats, validity
+from symreward.analysis import baselines, clustering, comparisons, controls, curves, diversity
+from symreward.analysis import expressions, pareto, selection, stats, validity
 from symreward.analysis.envs import DEFAULT_ENV, is_cartpole_only, spec_named
 from symreward.analysis.errors import AnalysisError
 from symreward.analysis.load import Store
@@ -256,15 +272,27 @@ def _compare_families(
     -> spec name, :func:`env_families`); the Holm correction is applied later, over the chosen
     families (:func:`analysis.comparisons.apply_holm`)."""
     rows = []
-    for family, labels in env_families(list(samples), env_of).items():
+    found, skip, _ = comparison_families(list(samples), env_of, seeds)
+    for family, labels in found.items():
         usable = [k for k in labels if len(samples[k])]
         if len(usable) < 2:
             continue
         for row in stats.compare_all_pairs(
                 {k: samples[k] for k in usable}, alpha=alpha, seeds=seeds, declared=declared,
                 reached=reached):
-            rows.append({"family": family, "measure": measure, **row})
+            if frozenset((row["a"], row["b"])) not in skip.get(family, ()):
+                rows.append({"family": family, "measure": measure, **row})
     return rows
+
+
+def comparison_families(
+    labels: list[str], env_of: Mapping[str, str] | None, seeds: Mapping[str, Any],
+) -> tuple[dict[str, list[str]], dict[str, set[frozenset[str]]], list[str]]:
+    """The families groups are compared in: :func:`env_families` of the labels, plus the
+    groups that share exactly their seeds where one of them is alone in its label family
+    (:func:`analysis.comparisons.seed_families`: the families, the pairs to skip there, and
+    the groups compared with nothing)."""
+    return comparisons.seed_families(env_families(labels, env_of), seeds, env_of)
 
 
 def _evolution_section(
@@ -293,6 +321,11 @@ def _evolution_section(
     rows = (_compare_families(best_of_run, "best_of_run_fitness", alpha=alpha, seeds=seeds,
                               declared=comparisons.declared_pairing(store), env_of=env_of)
             if with_stats else [])
+    if with_stats and len(best_of_run) > 1:
+        note = comparisons.unmatched_note(
+            "evolution", comparison_families(list(best_of_run), env_of, seeds)[2], seeds)
+        if note:
+            warn(note)
     comparisons.apply_holm(rows, scope=holm_family, alpha=alpha, measure="measure")
     note = comparisons.paired_note(rows, "evolution")
     if note:
@@ -489,7 +522,7 @@ def _training_section(
 ) -> dict[str, Any]:
     tr = store.trainings
     empty = {"summary": [], "convergence": [], "comparisons": [], "convergence_comparisons": [],
-             "metrics": dict(conv.METRICS), "reward_scale": []}
+             "metrics": dict(conv.METRICS), "reward_scale": [], "convergence_power": []}
     if tr.empty:
         return empty
     m = training_measures(tr)
@@ -520,7 +553,8 @@ def _training_section(
     per_metric = _metric_summary(times, warn)
     out = {**empty, "summary": summary, "convergence": per_metric,
            "reward_scale": controls.reward_scale_by_metric(
-               times, family_of=family_of, is_baseline=is_baseline, alpha=alpha)}
+               times, family_of=family_of, is_baseline=is_baseline, alpha=alpha,
+               declared=comparisons.declared_pairing(store))}
     if not with_stats:
         return out
     rows = []
@@ -533,12 +567,18 @@ def _training_section(
         samples = {g: m.loc[m["group"] == g, measure].to_numpy(dtype=float) for g in groups}
         rows += _compare_families(samples, measure, alpha=alpha, seeds=seeds, declared=declared,
                                   reached=reached if measure == "time" else None, env_of=env_of)
+    if len(groups) > 1:
+        note = comparisons.unmatched_note(
+            "training", comparison_families(groups, env_of, seeds)[2], seeds)
+        if note:
+            warn(note)
     comparisons.apply_holm(rows, scope=holm_family, alpha=alpha, measure="measure")
     floors = {(r["group"], r["metric"]): r["floor"] for r in per_metric}
     out["comparisons"] = rows
     out["convergence_comparisons"] = _convergence_comparisons(
         times, groups, floors, n_resamples=n_resamples, seed=seed, alpha=alpha,
         holm_family=holm_family, declared=declared, warn=warn, env_of=env_of)
+    out["convergence_power"] = _power_table(out["convergence_comparisons"])
     for name, section in (("training", rows),
                           ("convergence", out["convergence_comparisons"])):
         note = comparisons.paired_note(section, name, logrank_beside=name == "convergence")
@@ -611,10 +651,13 @@ def _speedup_row(tb: pd.DataFrame, tn: pd.DataFrame, floor: int | None, *, n_res
     base_of = {"median": stats.km_median(tb["time"], tb["reached"]),
                "ert": stats.ert(tb["time"], tb["reached"])}
     sp = stats.speedup(tb["time"], tb["reached"], tn["time"], tn["reached"],
-                       n_resamples=n_resamples, seed=seed)
+                       n_resamples=n_resamples, seed=seed, base_seeds=tb["seed"].to_numpy(),
+                       new_seeds=tn["seed"].to_numpy(), declared=declared)
+    row["speedup_bootstrap"] = sp["median"].bootstrap
     budget = float(tb["budget"].max())
-    for name, est in sp.items():
+    for name, raw in sp.items():
         limit = stats.speedup_limit(base_of[name], floor)
+        est = raw.capped(limit)  # no CI end beyond what the metric can show
         row[f"max_speedup_{name}"] = limit
         # a baseline beyond its budget: the metric could show more than budget / floor
         bound = stats.speedup_limit(budget, floor)
@@ -626,9 +669,24 @@ def _speedup_row(tb: pd.DataFrame, tn: pd.DataFrame, floor: int | None, *, n_res
             row[f"speedup_{name}"] = "n/a"
             continue
         row.update({f"speedup_{name}_{k}": v for k, v in est.as_dict().items()})
-        row[f"speedup_{name}_floor_limited"] = est.reaches(limit)
+        row[f"speedup_{name}_floor_limited"] = est.at_limit(limit)
         row[f"speedup_{name}"] = est.text(limit=limit)
+    row.update(_tost_row(tb, tn, declared))
     return row
+
+
+def _tost_row(tb: pd.DataFrame, tn: pd.DataFrame, declared: bool | None) -> dict[str, Any]:
+    """The TOST of base (tb) and new (tn) steps to threshold within the default margin
+    (:func:`analysis.stats.tost_ratio`): paired over the shared seeds where the groups are
+    paired as for the test (:func:`_time_test`), else Welch; keys ``tost_*``."""
+    pair = stats.pairing(tb["seed"], tn["seed"], declared=declared)
+    if pair.paired:
+        arms = [stats.matched(t[c].to_numpy(), t["seed"].to_numpy(), pair.seeds)
+                for t in (tb, tn) for c in ("time", "reached")]
+    else:
+        arms = [t[c].to_numpy() for t in (tb, tn) for c in ("time", "reached")]
+    res = stats.tost_ratio(*arms, paired=pair.paired)
+    return {f"tost_{k}": v for k, v in res.items()}
 
 
 def _convergence_comparisons(
@@ -642,22 +700,84 @@ def _convergence_comparisons(
     share their seeds), Holm-corrected over the ``holm_family`` families of each metric
     (``p_holm``; the log-rank p on its own, over the same families: ``logrank_p_holm``), and
     speedups of new over base (see :func:`_pairs`, :func:`_speedup_row`)."""
-    rows = []
-    for family, labels in env_families(groups, env_of).items():
+    rows, bases = [], []
+    group_seeds = {g: times.loc[times["group"] == g, "seed"].to_numpy(dtype=np.int64)
+                   for g in groups} if "seed" in times.columns else {}
+    found, skip, _ = comparison_families(groups, env_of, group_seeds)
+    for family, labels in found.items():
         for metric in conv.METRICS:
             mine = times[times["metric"] == metric]
             for base, new in _pairs(labels):
                 tb, tn = mine[mine["group"] == base], mine[mine["group"] == new]
-                if tb.empty or tn.empty:
+                if tb.empty or tn.empty or frozenset((base, new)) in skip.get(family, ()):
                     continue
                 rows.append({"family": family, "metric": metric, "base": base, "new": new,
                              **_speedup_row(tb, tn, floors.get((new, metric)),
                                             n_resamples=n_resamples, seed=seed,
                                             declared=declared(base, new))})
+                bases.append((tb, len(tn)))
     comparisons.apply_holm(rows, scope=holm_family, alpha=alpha, measure="metric")
     comparisons.apply_holm(rows, scope=holm_family, alpha=alpha, measure="metric",
                            p_key="logrank_p", prefix="logrank_")
+    comparisons.apply_holm(rows, scope=holm_family, alpha=alpha, measure="metric",
+                           p_key="tost_p", prefix="tost_")
+    cache: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for r, (tb, n_new) in zip(rows, bases, strict=True):
+        faster = (r["new_first"] > r["base_first"]) if r["paired"] else r["logrank_z"] < 0
+        r["verdict"] = stats.equivalence_verdict(
+            different=r["reject"], faster=faster, equivalence_p=r["tost_p_holm"], alpha=alpha,
+            margin=r["tost_margin"])
+        r.update(_detectable(tb, r, n_new, alpha=alpha, seed=seed, cache=cache))
     return rows
+
+
+#: The power at which the minimum detectable speedup is stated.
+MDE_POWER = 0.8
+
+
+def _detectable(tb: pd.DataFrame, row: Mapping[str, Any], n_new: int, *, alpha: float,
+                seed: int, cache: dict[tuple[Any, ...], dict[str, Any]]) -> dict[str, Any]:
+    """The smallest speedup over base (tb) that the row's test detects with 80% power at
+    alpha / (its Holm family's size): Bonferroni, Holm's first step, so conservative for the
+    later ones. Paired: the paired sign test simulated from the baseline's own runs over the
+    row's pairs (:func:`analysis.stats.min_detectable_speedup_sign`); unpaired: the normal
+    approximation for log steps with the baseline's SD (censored runs at their budget, which
+    understates the spread; :func:`analysis.stats.min_detectable_speedup_normal`). Keys
+    ``mde_*``; ``mde_speedup`` None where no speedup up to 1000x is detected."""
+    m = int(row.get("holm_family_size") or 1)
+    paired = bool(row["paired"])
+    n = int(row["n_pairs"]) if paired else len(tb)
+    key = (row["base"], row["metric"], paired, n, n_new, m)
+    if key not in cache:
+        times, reached = tb["time"].to_numpy(dtype=float), tb["reached"].to_numpy(dtype=bool)
+        if paired:
+            value = stats.min_detectable_speedup_sign(times, reached, n, m, alpha=alpha,
+                                                      power=MDE_POWER, seed=seed)
+            method = f"simulated {stats.SIGN} ({n} pairs)"
+        elif n >= 2 and n_new >= 1:
+            value = stats.min_detectable_speedup_normal(
+                float(np.std(np.log(times), ddof=1)), n, m, n_other=n_new, alpha=alpha,
+                power=MDE_POWER)
+            method = f"normal approximation, log steps ({n} vs {n_new} runs)"
+        else:
+            value, method = None, "n/a: fewer than 2 baseline runs"
+        cache[key] = {"mde_speedup": value, "mde_method": method, "mde_power": MDE_POWER,
+                      "mde_level": alpha / m, "mde_n": n}
+    return dict(cache[key])
+
+
+def _power_table(rows: list[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One record per (family, metric, baseline, seeds, Holm family) of the convergence
+    comparisons: the minimum detectable speedup there (:func:`_detectable`)."""
+    out: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for r in rows:
+        key = (r["family"], r["metric"], r["base"], r["mde_n"], r.get("holm_family"),
+               r.get("holm_family_size"), r["mde_method"])
+        if key not in out:
+            out[key] = {k: r.get(k) for k in (
+                "family", "metric", "base", "holm_scope", "holm_family", "holm_family_size",
+                "paired", "mde_n", "mde_level", "mde_power", "mde_speedup", "mde_method")}
+    return list(out.values())
 
 
 # ------------------------------------------------------------------------------------- public
@@ -720,8 +840,11 @@ def build_report(
         },
         "runs": runs,
         "groups": _groups_section(runs),
-        "best_expressions": (_records(expressions.with_forms(best, infos=infos))
+        "best_expressions": (_with_gains(_records(expressions.with_forms(best, infos=infos)))
                              if len(best) else []),
+        "baseline": guarded("baseline", lambda: baselines.baseline_section(store),
+                            {"runs": [], "no_shaping": [], "trained": False, "note": None}),
+        "pareto": guarded("pareto", lambda: pareto.pareto_section(store.evaluations), []),
         "clusters": clusters,
         "diversity": diversity_rows,
         "diversity_by_group": diversity_groups,
@@ -734,6 +857,8 @@ def build_report(
         "validity": guarded("validity", lambda: _validity_section(
             store, n_resamples=n_resamples if with_stats else 0, seed=seed,
             warn=warnings.append), validity.empty_section()),
+        "selection": guarded("selection", lambda: selection.selection_section(store),
+                             {"picks": [], "by_group": [], "baselines": []}),
         "settings": {"with_stats": with_stats, "n_best": n_best, "n_clusters": n_clusters,
                      "cluster_max": cluster_max, "simplify": simplify, "timeout_s": timeout_s,
                      "semantic": semantic,
@@ -749,6 +874,20 @@ def build_report(
     return to_jsonable(report)
 
 
+def _with_gains(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Best-expression records with ``baseline`` (no shaping's score on the tree's own seeds)
+    and ``gain`` (the tree's paired gain over it) where it was scored against the baseline
+    (:func:`symreward.baselines.paired_baseline`); the records are otherwise unchanged."""
+    from symreward.baselines import paired_baseline
+
+    for r in records:
+        info = paired_baseline({k: r.get(k) for k in ("absolute", "relative", "relative_se",
+                                                      "seeds")})
+        if info is not None:
+            r["baseline"], r["gain"] = info["baseline"], info["gain"]
+    return records
+
+
 def _name_groups(report: dict[str, Any], names: Mapping[str, str | None]) -> None:
     """Add to every record that names a group the setting that tells it apart (``setting``,
     ``a_setting`` / ``b_setting``, ``base_setting`` / ``new_setting``; None where the label is
@@ -759,6 +898,7 @@ def _name_groups(report: dict[str, Any], names: Mapping[str, str | None]) -> Non
             (tr["summary"], ("group",)), (tr.get("convergence", []), ("group",)),
             (tr.get("reward_scale", []), ("group",)), (evo["comparisons"], ("a", "b")),
             (tr["comparisons"], ("a", "b")), (tr["convergence_comparisons"], ("base", "new")),
+            (tr.get("convergence_power", []), ("base",)),
             (report["diversity_by_group"], ("group_label",))):
         for r in records:
             for key in keys:
@@ -768,21 +908,28 @@ def _name_groups(report: dict[str, Any], names: Mapping[str, str | None]) -> Non
 
 def _reward_scale_families(rows: list[dict[str, Any]], holm_family: str,
                            warn: Callable[[str], None]) -> None:
-    """State the Holm family of the reward-scale controls' p-values (:mod:`analysis.controls`
-    corrects its two log-rank tests per arm over each family of groups and metric)."""
+    """State the Holm family of the reward-scale controls' p-values and their tests
+    (:mod:`analysis.controls` corrects its two tests per arm over each family of groups and
+    metric: the paired sign test where the groups share their seeds, else log-rank)."""
     sizes: dict[tuple[str, str], int] = {}
     for r in rows:
         sizes[(r["family"], r["metric"])] = sizes.get((r["family"], r["metric"]), 0) + 2
     for r in rows:
+        used = list(dict.fromkeys((r["test_baseline"], r["test_control"])))
+        reasons = list(dict.fromkeys((r["test_reason_baseline"], r["test_reason_control"])))
         r.update(holm_scope="family", holm_family=r["family"],
-                 holm_family_size=sizes[(r["family"], r["metric"])], test=stats.LOGRANK,
-                 test_reason="unpaired: the controls' log-rank test treats the arms as "
-                             "independent")
+                 holm_family_size=sizes[(r["family"], r["metric"])], test=" / ".join(used),
+                 test_reason=(reasons[0] if len(reasons) == 1 else
+                              f"vs none: {reasons[0]}; vs constant: {reasons[1]}"),
+                 paired=bool(r["paired_baseline"] and r["paired_control"]))
     if rows:
         other = "" if holm_family == "family" else f" (not per --holm-family {holm_family})"
-        warn(f"reward-scale controls: their log-rank p-values are Holm-corrected per family of "
-             f"groups and metric{other}, and the log-rank test treats arms that share seeds "
-             f"as independent")
+        unpaired = sum(1 for r in rows if not (r["paired_baseline"] and r["paired_control"]))
+        note = (f"; {unpaired} of {len(rows)} use the log-rank test, which treats the arms as "
+                f"independent" if unpaired else "")
+        warn(f"reward-scale controls: their p-values (the paired sign test where the groups "
+             f"share their seeds, else log-rank) are Holm-corrected per family of groups and "
+             f"metric{other}{note}")
 
 
 # ------------------------------------------------------------------------------------- tables
@@ -826,9 +973,30 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
     add("best_expressions",
         [{**r, "expression": r.get("simplified") or r.get("infix") or r["expr"],
           "parents": ",".join(map(str, r["parents"]))} for r in best],
-        ["rank", *_present(best, "env"), "fitness", *comp, "size", "depth", "expression",
+        ["rank", *_present(best, "env"), "fitness", *_present(best, "baseline"),
+         *_present(best, "gain"), *comp, "size", "depth", "expression",
          "group_label", "run_id", "generation", "operator", "parents"],
-        {"group_label": "group", "run_id": "run"})
+        {"group_label": "group", "run_id": "run", "baseline": "no shaping (same seeds)"})
+    base = report.get("baseline", {})
+    # the unshaped baseline beside each run's best (searches with fitness.relative)
+    add("baseline", base.get("runs", []),
+        ["run_id", "group", "fitness", "baseline", "gain", "gain_se", "seeds", "verdict",
+         "expr"],
+        {"run_id": "run", "fitness": "best fitness", "baseline": "no shaping (same seeds)",
+         "gain_se": "gain SE", "verdict": "best vs no shaping"})
+    # per run, the size / fitness Pareto front: what one more node buys (analysis.pareto)
+    front = report.get("pareto", [])
+    add("pareto_front", front,
+        ["run_id", "group_label", *(["env"] if any(r.get("env") != DEFAULT_ENV for r in front)
+                                    else []), "size", "fitness", "expression", "generation"],
+        {"run_id": "run", "group_label": "group"})
+    # where the no-shaping tree (0 and its equivalents) ranks, where the search evaluated it
+    add("no_shaping_rank", base.get("no_shaping", []),
+        [*(["env"] if any(r.get("env") != DEFAULT_ENV for r in base.get("no_shaping", []))
+           else []), "rank", "of", "fitness", "expr",
+         "group_label", "run_id", "generation", "n_evaluations"],
+        {"of": "distinct trees", "group_label": "group", "run_id": "run",
+         "n_evaluations": "evaluations"})
     for by in ("behaviour", "structure"):
         add(f"clusters_{by}", report["clusters"][by],
             [*_present(report["clusters"][by], "env"), "cluster", "size", "best_fitness", "mean_fitness", "mean_within_distance", "best",
@@ -878,23 +1046,45 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
         [_comparison_cells(r, ("base", "new")) for r in tr["convergence_comparisons"]],
         ["family", "metric", "base", "new", "floor", "test", "p", "p_holm", "holm", "logrank_z",
          "logrank_p", "logrank_p_holm", "speedup_median", "max_speedup_median_text",
-         "speedup_ert", "max_speedup_ert_text"],
+         "speedup_ert", "max_speedup_ert_text", "speedup_bootstrap", "tost_p_holm",
+         "verdict"],
         {"speedup_median": "speedup (median) [95% CI]", "speedup_ert": "speedup (ERT) [95% CI]",
          "max_speedup_median_text": "max shown (median)", "max_speedup_ert_text": "max shown (ERT)",
-         "floor": "floor (steps)", **_COMPARISON_HEADERS})
+         "floor": "floor (steps)", "speedup_bootstrap": "CI bootstrap",
+         "tost_p_holm": f"TOST p (Holm, +-{100 * stats.TOST_MARGIN:g}%)", "verdict": "verdict",
+         **_COMPARISON_HEADERS})
+    # beside the comparisons: the smallest speedup their seeds and Holm family could detect
+    add("convergence_power",
+        [{**r, "holm": comparisons.holm_text(r),
+          "mde_speedup": (r["mde_speedup"] if r.get("mde_speedup") is not None else
+                          "none up to 1000x")}
+         for r in tr.get("convergence_power", [])],
+        ["family", "metric", "base", "holm", "mde_n", "mde_level", "mde_power", "mde_speedup",
+         "mde_method"],
+        {"holm": "Holm family", "mde_n": "seeds", "mde_level": "alpha / m (Bonferroni)",
+         "mde_power": "power", "mde_speedup": "min. detectable speedup",
+         "mde_method": "method"})
     # does the fitness rank trees as their final trainings do? see analysis.validity
     add("fitness_validity", report.get("validity", {}).get("table", []),
         ["algo", "setting", "score", "n", *validity.MEASURES],
         {m: f"rho vs {m}" for m in validity.MEASURES} | {"n": "candidates"})
+    # what the search selected its picks at, against their re-scores on held-out seeds
+    add("winners_curse", report.get("selection", {}).get("picks", []),
+        ["group", "run_id", "expr", "seeds", "selected", "rescored", "gap", "is_pick"],
+        {"run_id": "run", "seeds": "held-out seeds", "selected": "selected at",
+         "rescored": "re-scored", "gap": "gap (selected - re-scored)", "is_pick": "run's pick"})
     # does a function beat its own constant (same mean shaping term)? see analysis.controls
     add("reward_scale_controls",
         [{**r, "holm": comparisons.holm_text(r)} for r in tr.get("reward_scale", [])],
         ["family", "metric", "group", "control", "baseline", "km_median_group",
-         "km_median_control", "km_median_baseline", "logrank_p_holm_baseline",
-         "logrank_p_holm_control", "holm", "verdict"],
+         "km_median_control", "km_median_baseline", "test", "p_holm_baseline",
+         "p_holm_control", "logrank_p_holm_baseline", "logrank_p_holm_control", "holm",
+         "verdict"],
         {"km_median_group": "KM median", "km_median_control": "KM median (constant)",
-         "km_median_baseline": "KM median (none)", "logrank_p_holm_baseline": "p vs none (Holm)",
-         "logrank_p_holm_control": "p vs constant (Holm)", "verdict": "gain is",
+         "km_median_baseline": "KM median (none)", "p_holm_baseline": "p vs none (Holm)",
+         "p_holm_control": "p vs constant (Holm)",
+         "logrank_p_holm_baseline": "log-rank p vs none (Holm)",
+         "logrank_p_holm_control": "log-rank p vs constant (Holm)", "verdict": "gain is",
          "holm": "Holm family"})
     return out
 

@@ -334,7 +334,22 @@ def wilson_interval(successes: int, n: int, *, confidence: float = 0.95) -> tupl
     if n <= 0:
         raise ValueError("n must be positive")
     lo, hi = proportion_confint(successes, n, alpha=1.0 - confidence, method="wilson")
-    return float(lo), float(hi)
+    return _unit(lo), _unit(hi)
+
+
+#: Below this distance from 0 or 1 a bound is rounding noise (statsmodels gives 2.776e-17 for
+#: the lower bound at 0 successes).
+_UNIT_NOISE = 1e-12
+
+
+def _unit(value: float) -> float:
+    """A bound in [0, 1] with numerical noise next to either end removed."""
+    v = min(max(float(value), 0.0), 1.0)
+    if v < _UNIT_NOISE:
+        return 0.0
+    if v > 1.0 - _UNIT_NOISE:
+        return 1.0
+    return v
 
 
 def censored(
@@ -393,6 +408,12 @@ def ert(times: Sequence[float] | np.ndarray, reached: Sequence[bool] | np.ndarra
 
 
 # -------------------------------------------------------------------------------------- speedup
+#: How a CI whose ends were cut back to the largest value the metric can show is marked.
+CAPPED_NOTE = "(CI capped at max)"
+#: How a speedup's bootstrap resampled the runs (:func:`speedup`, ``Estimate.bootstrap``).
+PAIRED_BOOTSTRAP, UNPAIRED_BOOTSTRAP = "paired", "unpaired"
+
+
 @dataclass(frozen=True)
 class Estimate:
     """A point estimate with a bootstrap percentile CI.
@@ -402,6 +423,9 @@ class Estimate:
     is then reported only as a lower bound, ``> lower_bound``. ``lower_bound`` is ``ci_low``, or
     where that is inf too (the baseline essentially never reached the threshold), the point
     estimate with every unreached quantity replaced by the smallest value it could have.
+    ``ci_capped``: the CI's ends were cut back to the largest value the metric can show
+    (:meth:`capped`). ``bootstrap``: ``"paired"`` where the two arms' runs were resampled
+    jointly by seed, ``"unpaired"`` where each arm on its own (:func:`speedup`).
     """
 
     estimate: float
@@ -409,34 +433,65 @@ class Estimate:
     ci_high: float
     bounded: bool
     lower_bound: float
+    ci_capped: bool = False
+    bootstrap: str = UNPAIRED_BOOTSTRAP
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
 
-    def reaches(self, limit: float | None) -> bool:
-        """Whether the estimate or the top of its CI reaches ``limit``, the largest value the
-        metric can show (see :func:`speedup_limit`); never for an unknown (None/inf) limit."""
-        if limit is None or not math.isfinite(limit):
+    def at_limit(self, limit: float | None) -> bool:
+        """Whether the point estimate itself is a speedup (> 1) at ``limit``, the largest value
+        the metric can show (see :func:`speedup_limit`): only then is the true speedup
+        possibly larger than shown. Never for an unknown (None/inf) limit, never for a
+        slowdown, and never because only the CI reaches the limit."""
+        if limit is None or not math.isfinite(limit) or not math.isfinite(self.estimate):
             return False
-        top = self.ci_high if math.isfinite(self.ci_high) else self.estimate
-        return max(self.estimate, top) >= limit * (1.0 - 1e-9)
+        return self.estimate > 1.0 and self.estimate >= limit * (1.0 - 1e-9)
+
+    def reaches(self, limit: float | None) -> bool:
+        """Same as :meth:`at_limit` (before issue 23 it also held where only the top of the CI
+        reached the limit)."""
+        return self.at_limit(limit)
+
+    def capped(self, limit: float | None) -> Estimate:
+        """This estimate with its CI ends (and lower bound) cut back to ``limit``, the largest
+        value the metric can show, ``ci_capped`` True where one was; itself for an unknown
+        limit or where nothing exceeds it. An upper end that was unbounded (inf) becomes the
+        limit, so the estimate is then bounded."""
+        if limit is None or not math.isfinite(limit):
+            return self
+        lim = float(limit)
+
+        def cap(v: float) -> float:
+            return lim if not math.isnan(v) and v > lim else v
+
+        low, high, lower = cap(self.ci_low), cap(self.ci_high), cap(self.lower_bound)
+        if low == self.ci_low and high == self.ci_high or (
+                math.isnan(self.ci_low) and math.isnan(self.ci_high)):
+            return self
+        bounded = self.bounded or (math.isfinite(self.estimate) and math.isfinite(high))
+        return Estimate(estimate=self.estimate, ci_low=low, ci_high=high, bounded=bounded,
+                        lower_bound=lower if bounded else self.lower_bound, ci_capped=True,
+                        bootstrap=self.bootstrap)
 
     def text(self, fmt: str = "{:.3g}", *, limit: float | None = None) -> str:
         """'2.1 [1.6, 2.9]', '2.1' without a CI, or '> 1.6' when only a lower bound is known.
 
-        With a ``limit`` (the largest speedup the metric can show) that the estimate reaches:
-        'at least 2.1' (the true speedup may be larger; the metric's floor hides it); that only
-        the CI reaches: 'at least <CI low>'."""
-        if limit is not None and self.reaches(limit):
-            at_limit = self.estimate >= limit * (1.0 - 1e-9)
-            low = self.estimate if at_limit or math.isnan(self.ci_low) else self.ci_low
-            return "at least " + fmt.format(low)
-        if not self.bounded:
-            return "> " + fmt.format(self.lower_bound)
-        if math.isnan(self.ci_low):
-            return fmt.format(self.estimate)
-        low, high = fmt.format(self.ci_low), fmt.format(self.ci_high)
-        return f"{fmt.format(self.estimate)} [{low}, {high}]"
+        With a ``limit`` (the largest speedup the metric can show): 'at least 2.1' where the
+        point estimate itself is a speedup at the limit (the true speedup may be larger; the
+        metric's floor hides it; :meth:`at_limit`); otherwise CI ends beyond the limit are
+        cut back to it (:meth:`capped`), which the text says: '2.1 [1.6, 2.4] (CI capped at
+        max)'. A slowdown never reads 'at least'."""
+        est = self.capped(limit)
+        if est.at_limit(limit):
+            return "at least " + fmt.format(est.estimate)
+        if not est.bounded:
+            return "> " + fmt.format(est.lower_bound)
+        if math.isnan(est.ci_low):
+            return fmt.format(est.estimate)
+        low, high = fmt.format(est.ci_low), fmt.format(est.ci_high)
+        note = f" {CAPPED_NOTE}" if est.ci_capped else ""
+        return f"{fmt.format(est.estimate)} [{low}, {high}]{note}"
 
 
 def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
@@ -449,8 +504,29 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
 
 
 def _km_median_rows(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """KM median of every row of (B, n) times / reached; inf where undefined."""
-    return np.array([km_median(ti, oi) for ti, oi in zip(t, ok, strict=True)], dtype=float)
+    """KM median of every row of (B, n) times / reached; inf where undefined: what
+    :func:`km_median` gives each row, computed for all rows at once (a bootstrap has
+    thousands; scipy's ecdf per row took ~0.4 ms each).
+
+    Per row the runs sorted by time, at equal times reached before censored (a run censored at
+    t is still at risk at t), S multiplied by (1 - 1/at-risk) at each reached run: a block of d
+    tied events gives (1 - d/r) as Kaplan-Meier's product does, and the first position where
+    S <= 0.5 lies in the block of the first time where it does."""
+    t = np.asarray(t, dtype=float)
+    ok = np.asarray(ok, dtype=bool)
+    if t.ndim != 2 or t.shape != ok.shape:
+        raise ValueError("times and reached must be (B, n) arrays of one shape")
+    if t.shape[1] == 0:
+        return np.full(t.shape[0], math.inf)
+    order = np.lexsort((~ok, t), axis=-1)
+    ts = np.take_along_axis(t, order, axis=-1)
+    ev = np.take_along_axis(ok, order, axis=-1)
+    at_risk = t.shape[1] - np.arange(t.shape[1], dtype=float)
+    surv = np.cumprod(np.where(ev, 1.0 - 1.0 / at_risk, 1.0), axis=-1)
+    hit = surv <= 0.5 + 1e-12
+    first = np.argmax(hit, axis=-1)
+    med = ts[np.arange(t.shape[0]), first]
+    return np.where(hit.any(axis=-1), med, math.inf)
 
 
 def _km_median_floor(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -479,20 +555,25 @@ def _bootstrap_ratio(
     new: tuple[np.ndarray, np.ndarray],
     summary: Summary,
     floor: Summary,
-    *, n_resamples: int, confidence: float, seed: int,
+    *, n_resamples: int, confidence: float, seed: int, paired: bool = False,
 ) -> Estimate:
-    """Ratio summary(base) / summary(new) with a two-sample percentile bootstrap CI.
+    """Ratio summary(base) / summary(new) with a percentile bootstrap CI.
 
-    scipy.stats.bootstrap resamples run indices independently within each arm (paired=False),
-    so a run's (time, reached) pair stays together.
+    Unpaired: scipy.stats.bootstrap resamples run indices independently within each arm
+    (paired=False), so a run's (time, reached) pair stays together. Paired (``base`` and
+    ``new`` aligned by seed, the same length): one resample of seed indices picks both arms'
+    runs of those seeds, so the CI reflects the pairing the paired test uses.
     """
     (tb, ob), (tn, on) = base, new
+    if paired and tb.shape != tn.shape:
+        raise ValueError("a paired bootstrap needs arms aligned by seed (the same length)")
+    kind = PAIRED_BOOTSTRAP if paired else UNPAIRED_BOOTSTRAP
     point = float(_ratio(summary(tb[None], ob[None]), summary(tn[None], on[None]))[0])
     floor_point = float(_ratio(floor(tb[None], ob[None]), summary(tn[None], on[None]))[0])
     if tb.size < 2 or tn.size < 2:  # nothing to resample: no CI
         finite = math.isfinite(point)
         return Estimate(estimate=point, ci_low=math.nan, ci_high=math.nan, bounded=finite,
-                        lower_bound=point if finite else floor_point)
+                        lower_bound=point if finite else floor_point, bootstrap=kind)
 
     def statistic(ib: np.ndarray, in_: np.ndarray, axis: int = -1) -> np.ndarray:
         # scipy calls this with (n,) index arrays for the point and (batch, n) for resamples
@@ -501,23 +582,31 @@ def _bootstrap_ratio(
         out = _ratio(summary(tb[ib], ob[ib]), summary(tn[in_], on[in_]))
         return out[0] if squeeze else out
 
+    def paired_statistic(i: np.ndarray, axis: int = -1) -> np.ndarray:
+        return statistic(i, i, axis)
+
+    data = ((np.arange(tb.size, dtype=float),) if paired else
+            (np.arange(tb.size, dtype=float), np.arange(tn.size, dtype=float)))
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
         res = st.bootstrap(
-            (np.arange(tb.size, dtype=float), np.arange(tn.size, dtype=float)),
-            statistic, paired=False, vectorized=True, method="percentile",
-            n_resamples=n_resamples, confidence_level=confidence, rng=np.random.default_rng(seed),
+            data, paired_statistic if paired else statistic, paired=False, vectorized=True,
+            method="percentile", n_resamples=n_resamples, confidence_level=confidence,
+            rng=np.random.default_rng(seed),
         )
     lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
     bounded = math.isfinite(hi) and math.isfinite(point)
     lower = lo if math.isfinite(lo) else floor_point
-    return Estimate(estimate=point, ci_low=lo, ci_high=hi, bounded=bounded, lower_bound=lower)
+    return Estimate(estimate=point, ci_low=lo, ci_high=hi, bounded=bounded, lower_bound=lower,
+                    bootstrap=kind)
 
 
 def speedup(
     base_times: Sequence[float] | np.ndarray, base_reached: Sequence[bool] | np.ndarray,
     new_times: Sequence[float] | np.ndarray, new_reached: Sequence[bool] | np.ndarray,
     *, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0,
+    base_seeds: Sequence[int] | None = None, new_seeds: Sequence[int] | None = None,
+    declared: bool | None = None,
 ) -> dict[str, Estimate]:
     """How many times faster ``new`` reaches the threshold than ``base``.
 
@@ -525,15 +614,28 @@ def speedup(
         base_times, new_times: time per run, shapes (n_base,), (n_new,); censored runs at the
             budget.
         base_reached, new_reached: bool, same shapes; False = right-censored.
+        base_seeds, new_seeds: the seed of each run (same shapes); with ``declared`` (the
+            design's pairing flag) they decide, as for the tests, whether the arms are paired
+            by seed (:func:`pairing`). None: unpaired.
     Returns:
         {"median": KM-median(base) / KM-median(new), "ert": ERT(base) / ERT(new)}, each with a
-        percentile bootstrap CI (runs resampled independently within each arm, seeded). An
-        estimate whose CI is unbounded above (e.g. the baseline's median never reached) has
-        ``bounded=False`` and is reported as the lower bound ``> lower_bound``.
+        percentile bootstrap CI (seeded). Paired arms: the estimate is over the shared seeds'
+        runs (those the paired test uses; the same runs as the groups' own unless a declared
+        pairing leaves unmatched runs out) and each resample draws seeds, taking both arms'
+        runs of each drawn seed (``bootstrap="paired"``); unpaired: runs resampled
+        independently within each arm (``bootstrap="unpaired"``). An estimate whose CI is
+        unbounded above (e.g. the baseline's median never reached) has ``bounded=False`` and
+        is reported as the lower bound ``> lower_bound``.
     """
     base = (_as_1d(base_times, "base_times"), np.asarray(base_reached, bool).ravel())
     new = (_as_1d(new_times, "new_times"), np.asarray(new_reached, bool).ravel())
-    opts = dict(n_resamples=n_resamples, confidence=confidence, seed=seed)
+    pair = (pairing(base_seeds, new_seeds, declared=declared)
+            if base_seeds is not None and new_seeds is not None else None)
+    paired = pair is not None and pair.paired
+    if paired:
+        base = tuple(matched(v, base_seeds, pair.seeds) for v in base)
+        new = tuple(matched(v, new_seeds, pair.seeds) for v in new)
+    opts = dict(n_resamples=n_resamples, confidence=confidence, seed=seed, paired=paired)
     return {
         "median": _bootstrap_ratio(base, new, _km_median_rows, _km_median_floor, **opts),
         "ert": _bootstrap_ratio(base, new, _ert_rows, _ert_floor, **opts),
@@ -550,6 +652,205 @@ def speedup_limit(base_time: float, floor: float | None) -> float | None:
     if floor is None or not floor > 0 or not math.isfinite(base_time):
         return None
     return float(base_time) / float(floor)
+
+
+# ----------------------------------------------------------------------- equivalence and power
+#: Default equivalence margin of :func:`tost_ratio`: +-10% in steps to threshold, taken
+#: symmetric on the log scale: the speedup (base time / new time) within [1/1.1, 1.1].
+TOST_MARGIN = 0.10
+#: The verdicts of :func:`equivalence_verdict` (the equivalent one names its margin).
+FASTER, SLOWER, INCONCLUSIVE = "faster", "slower", "inconclusive"
+PAIRED_TOST, WELCH_TOST = "TOST, paired t on log steps", "TOST, Welch t on log steps"
+
+
+def equivalent_text(margin: float = TOST_MARGIN) -> str:
+    """'equivalent within 10%': the verdict of a TOST with ``margin``."""
+    return f"equivalent within {100 * margin:g}%"
+
+
+def tost_bounds(margin: float = TOST_MARGIN) -> tuple[float, float]:
+    """The speedup ratios (base / new steps) that a TOST with ``margin`` calls equivalent:
+    ``(1 / (1 + margin), 1 + margin)``, symmetric on the log scale (+-log 1.1 for 10%)."""
+    if not margin > 0:
+        raise ValueError("the equivalence margin must be positive")
+    return 1.0 / (1.0 + margin), 1.0 + margin
+
+
+def tost_ratio(
+    base_times: Sequence[float] | np.ndarray, base_reached: Sequence[bool] | np.ndarray,
+    new_times: Sequence[float] | np.ndarray, new_reached: Sequence[bool] | np.ndarray, *,
+    paired: bool, margin: float = TOST_MARGIN,
+) -> dict[str, object]:
+    """Two one-sided tests (TOST) that new and base reach the threshold equally fast, within
+    ``margin`` (:func:`tost_bounds`), on log steps to threshold.
+
+    Paired (the arms aligned by seed, shapes (n,)): ``statsmodels.stats.weightstats.
+    ttost_paired`` on the per-seed log speedups log(base) - log(new); unpaired: ``ttost_ind``
+    (Welch, ``usevar="unequal"``) on the two arms' log times. Censored runs (never reached;
+    their time is the budget): a pair where both never reached says nothing and is left out,
+    as in :func:`paired_sign_test`. Any other censored run's time is only known to exceed its
+    budget, so its difference from its partner is larger than the budget shows, by an unknown
+    amount, and no finite value is conservative for an equivalence claim: equivalence is then
+    withheld (p = 1.0, ``note`` says why). p = 1.0 too with fewer than 2 usable pairs (runs
+    per arm).
+
+    Returns:
+        test, p (the larger one-sided p), p_lower / p_upper (the one-sided p's), ratio (the
+        geometric-mean speedup, exp of the mean log difference), ratio_low / ratio_high (the
+        equivalence bounds on it), margin, n (usable pairs; unpaired: the smaller arm), note
+        (None, or why p is 1.0 without a test).
+    """
+    from statsmodels.stats.weightstats import ttost_ind, ttost_paired
+
+    tb, tn = _as_1d(base_times, "base_times"), _as_1d(new_times, "new_times")
+    rb, rn = np.asarray(base_reached, bool).ravel(), np.asarray(new_reached, bool).ravel()
+    low_ratio, high_ratio = tost_bounds(margin)
+    low, upp = math.log(low_ratio), math.log(high_ratio)
+    out: dict[str, object] = {"test": PAIRED_TOST if paired else WELCH_TOST, "p": 1.0,
+                              "p_lower": 1.0, "p_upper": 1.0, "ratio": math.nan,
+                              "ratio_low": low_ratio, "ratio_high": high_ratio,
+                              "margin": float(margin), "n": 0, "note": None}
+    if paired:
+        if not (tb.shape == tn.shape == rb.shape == rn.shape):
+            raise ValueError("paired censored samples must have the same length")
+        keep = rb | rn
+        tb, tn, rb, rn = tb[keep], tn[keep], rb[keep], rn[keep]
+        n = int(tb.size)
+        one_censored = int((rb != rn).sum())
+    else:
+        n = int(min(tb.size, tn.size))
+        one_censored = int((~rb).sum() + (~rn).sum())
+    out["n"] = n
+    if one_censored:
+        what = "pairs with one run" if paired else "runs"
+        out["note"] = (f"equivalence withheld: {one_censored} {what} never reached the "
+                       f"threshold (their times exceed the budget by an unknown amount)")
+        return out
+    if n < 2:
+        out["note"] = "equivalence withheld: fewer than 2 " + ("pairs" if paired else
+                                                                "runs in an arm")
+        return out
+    lb, ln = np.log(tb), np.log(tn)
+    mean = float(np.mean(lb - ln)) if paired else float(np.mean(lb) - np.mean(ln))
+    out["ratio"] = math.exp(mean)
+    spread = np.std(lb - ln) if paired else max(np.std(lb), np.std(ln))
+    if spread == 0:  # no spread: the difference is known exactly
+        inside = low < mean < upp
+        out.update(p=0.0 if inside else 1.0, p_lower=0.0 if mean > low else 1.0,
+                   p_upper=0.0 if mean < upp else 1.0)
+        return out
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        p, (_, p_lower, _), (_, p_upper, _) = (
+            ttost_paired(lb, ln, low, upp) if paired else
+            ttost_ind(lb, ln, low, upp, usevar="unequal"))
+    out.update(p=float(p), p_lower=float(p_lower), p_upper=float(p_upper))
+    return out
+
+
+def equivalence_verdict(*, different: bool, faster: bool, equivalence_p: float | None,
+                        alpha: float = 0.05, margin: float = TOST_MARGIN) -> str:
+    """'faster' / 'slower' where the difference test rejects (``different``, after its
+    correction; ``faster``: new reached the threshold sooner), else 'equivalent within 10%'
+    where the TOST p (after its correction) is below ``alpha``, else 'inconclusive'."""
+    if different:
+        return FASTER if faster else SLOWER
+    if equivalence_p is not None and equivalence_p < alpha:
+        return equivalent_text(margin)
+    return INCONCLUSIVE
+
+
+def min_detectable_speedup_normal(
+    sd_log: float, n: int, family_size: int = 1, *, n_other: int | None = None,
+    alpha: float = 0.05, power: float = 0.8,
+) -> float:
+    """The smallest speedup a two-sided test of mean log steps detects with ``power`` at
+    ``alpha / family_size``, by the normal approximation.
+
+    Holm's first (smallest-p) step tests at alpha / m, so this Bonferroni level is
+    conservative for the family's later steps. ``sd_log``: the SD of one arm's log steps to
+    threshold (the baseline's own spread, assumed the same in the other arm); the arms are
+    taken as independent (a paired design whose seeds correlate the arms detects less), so
+    the difference of means has SE ``sd_log * sqrt(1/n + 1/n_other)`` (``n_other`` = n:
+    ``sd_log * sqrt(2/n)``) and the speedup is ``exp((z_{1-a/2} + z_power) * SE)``.
+    """
+    if n < 1 or family_size < 1:
+        raise ValueError("n and family_size must be at least 1")
+    level = alpha / family_size
+    z = float(st.norm.ppf(1.0 - level / 2.0) + st.norm.ppf(power))
+    other = n if n_other is None else n_other
+    return math.exp(z * float(sd_log) * math.sqrt(1.0 / n + 1.0 / other))
+
+
+def _sign_rejects(n: int, level: float) -> np.ndarray:
+    """(n + 1, n + 1) bool: whether the two-sided exact sign test rejects at ``level`` (p <=
+    level, as Holm's correction decides) with k of N informative pairs for the new arm,
+    indexed [N, k], counting only k > N - k (a detected speedup, not a slowdown)."""
+    table = np.zeros((n + 1, n + 1), dtype=bool)
+    for big_n in range(1, n + 1):
+        k = np.arange(big_n + 1)
+        p = np.minimum(1.0, 2.0 * st.binom.sf(k - 1, big_n, 0.5))
+        table[big_n, : big_n + 1] = (k > big_n - k) & (p <= level * (1.0 + 1e-12))
+    return table
+
+
+def min_detectable_speedup_sign(
+    base_times: Sequence[float] | np.ndarray, base_reached: Sequence[bool] | np.ndarray,
+    n_pairs: int, family_size: int = 1, *, alpha: float = 0.05, power: float = 0.8,
+    n_sim: int = 2000, seed: int = 0, max_speedup: float = 1000.0, tol: float = 1e-3,
+) -> float | None:
+    """The smallest speedup the paired sign test (:func:`paired_sign_test`) detects with
+    ``power`` at ``alpha / family_size`` over ``n_pairs`` seeds, by simulation from the
+    baseline's own runs.
+
+    Holm's first step tests at alpha / m: this Bonferroni level is conservative for the later
+    steps. Each of ``n_sim`` simulated experiments (fixed RNG ``seed``; the same draws for
+    every speedup) draws n_pairs baseline runs and, independently, n_pairs more whose times
+    are divided by the speedup s (the new arm; independent draws: a design whose seeds
+    correlate the arms detects less); a drawn run that never reached the threshold stays
+    censored at its budget in the new arm too (a conservative choice: its true time is
+    unknown). Power is the share of experiments whose sign test rejects in favour of the new
+    arm; the smallest s with power >= ``power`` is found by bisection on log s to ``tol``.
+
+    Args:
+        base_times: (n_base,) the baseline's steps to threshold (the budget where never
+            reached); base_reached: (n_base,) bool.
+    Returns:
+        The speedup, or None where none up to ``max_speedup`` is detected (too few pairs:
+        the smallest p of n pairs, 2^(1-n), is above alpha / m; or too many censored runs).
+    """
+    t = _as_1d(base_times, "base_times")
+    ok = np.asarray(base_reached, bool).ravel()
+    if ok.shape != t.shape:
+        raise ValueError("times and reached must have the same shape")
+    level = alpha / family_size
+    if n_pairs < 1 or 2.0 ** (1 - n_pairs) > level * (1.0 + 1e-12):
+        return None
+    rejects = _sign_rejects(n_pairs, level)
+    rng = np.random.default_rng(seed)
+    ib = rng.integers(0, t.size, size=(n_sim, n_pairs))
+    in_ = rng.integers(0, t.size, size=(n_sim, n_pairs))
+    tb, rb, tn0, rn = t[ib], ok[ib], t[in_], ok[in_]
+
+    def power_at(log_s: float) -> float:
+        tn = np.where(rn, tn0 / math.exp(log_s), tn0)
+        new_first = rn & ((tn < tb) | (~rb & (tn <= tb)))
+        base_first = rb & ((tb < tn) | (~rn & (tb <= tn)))
+        k = new_first.sum(axis=1)
+        return float(rejects[k + base_first.sum(axis=1), k].mean())
+
+    low, high = 0.0, math.log(max_speedup)
+    if power_at(high) < power:
+        return None
+    if power_at(low) >= power:
+        return 1.0
+    while high - low > tol:
+        mid = 0.5 * (low + high)
+        if power_at(mid) >= power:
+            high = mid
+        else:
+            low = mid
+    return math.exp(high)
 
 
 # ----------------------------------------------------------------------------------------- IQM

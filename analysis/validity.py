@@ -181,8 +181,10 @@ def _setting_of(store: Any, group: str) -> dict[str, Any]:
     except (ConfigError, TypeError, ValueError):
         return out
     steps = cfg.training.total_timesteps
-    return {**out, "schedule": cfg.fitness.schedule, "steps": steps,
-            "setting": f"{cfg.fitness.schedule}, {steps:,} steps"}
+    f = cfg.fitness
+    label = (f"{f.schedule}, {steps:,} steps" + (f", {f.seeds} seeds" if f.seeds > 1 else "")
+             + (", relative" if f.relative else ""))
+    return {**out, "schedule": f.schedule, "steps": steps, "setting": label}
 
 
 def _scores_by_key(store: Any, group: str) -> dict[str, dict[str, float | None]]:

@@ -72,18 +72,24 @@ def ci(estimate: Any, low: Any, high: Any) -> str:
 
 def speedup_text(c: Rec) -> str:
     """A convergence comparison's median speedup, as ``analysis.stats.Estimate.text`` words
-    it: ``'1.18 [0.82, 1.5]'``, ``'> 1.6'`` (CI unbounded above) or ``'at least 2.1'`` (the
-    metric's floor caps what it can show)."""
+    it: ``'1.18 [0.82, 1.5]'``, ``'> 1.6'`` (CI unbounded above), ``'at least 2.1'`` (the
+    estimate itself is at the largest speedup the metric's floor lets it show: the true one
+    may be larger) or ``'1.4 [0.9, 2] (CI capped at max)'`` (a CI end cut back to that
+    largest speedup). A slowdown is never "at least". Summaries exported before this rule
+    flagged ``floor_limited`` where only the CI reached the limit; the rule is applied to the
+    numbers here, whatever the flag says."""
     est, low = c.get("speedup_median_estimate"), c.get("speedup_median_ci_low")
     if est is None:
         return str(c.get("speedup_median", "n/a"))
-    if c.get("speedup_median_floor_limited"):
-        limit = c.get("max_speedup_median")
-        at_limit = limit is not None and est >= limit * (1.0 - 1e-9)
-        return "at least " + fmt(est if at_limit or low is None or math.isnan(low) else low)
+    limit = c.get("max_speedup_median")
+    if limit is not None and est > 1.0 and est >= limit * (1.0 - 1e-9):
+        return "at least " + fmt(est)
     if not c.get("speedup_median_bounded", True):
         return "> " + fmt(c.get("speedup_median_lower_bound"))
-    return ci(est, low, c.get("speedup_median_ci_high"))
+    high = c.get("speedup_median_ci_high")
+    if limit is not None and high is not None and not math.isnan(high) and high > limit:
+        return ci(est, low, limit) + " (CI capped at max)"
+    return ci(est, low, high)
 
 
 def seeds_text(seeds: Iterable[int]) -> str:

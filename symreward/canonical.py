@@ -119,10 +119,13 @@ def canonical_key(tree: Any, *, n_vars: int = 4, division: str = "signed", env: 
             the thesis's set, or the reverse), or ``division`` is unknown.
     """
     from symreward.expr import evaluate_numpy
-    from symreward.expr.pset import primitive_names
+    from symreward.expr.pset import ANY_DIVISION, primitive_names
     from symreward.expr.tree import node_kind
 
-    allowed = primitive_names(division)
+    # the division's own set, plus the extended language (search.primitives), never the other
+    # division's operator: keys of the two divisions never mix
+    allowed = set(primitive_names(division)) | (
+        set(primitive_names(ANY_DIVISION)) - {"div", "adiv"})
     for node in tree:
         kind, name = node_kind(node)
         if kind == "op" and name not in allowed:
@@ -140,11 +143,13 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
     """Hash of everything a stored evaluation's result depends on besides the shaping function:
     algo, env variant, training hyperparameters and phases, the schedule's horizon, the shaping
     mode and clip, the fitness definition and key version, and the primitive set
-    (``search.division``; the signed set leaves the hash as it was). ``training.max_batch`` is
+    (``search.division`` and ``search.primitives``; the signed division and the thesis's
+    operators leave the hash as it was). ``training.max_batch`` is
     excluded (it changes speed only).
 
     Settings that mean what a store made before they existed meant (schedule compressed into
-    the fitness run, range enforced by a penalty, additive shaping) leave the hash as it was, so
+    the fitness run, range enforced by a penalty, additive shaping, one seed per candidate
+    scored absolutely) leave the hash as it was, so
     such a store's evaluations stay reusable under the same settings and under no others;
     ``fitness.lambda_domain`` counts only where it weighs (``fitness.domain = penalty``).
     Outside CartPole the environment's spec record (gym id, variables, ranges, actions,
@@ -162,6 +167,9 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
                 del section[name]
     fitness = to_dict(cfg)["fitness"]
     schedule, domain = fitness.pop("schedule"), fitness.pop("domain")
+    for key, before in (("seeds", 1), ("relative", False)):  # one seed, absolute: as before
+        if fitness.get(key) == before and type(fitness.get(key)) is type(before):
+            fitness.pop(key)
     relevant = {
         "key": KEY_VERSION,
         "env": env_variant,
@@ -173,6 +181,8 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
         algo: training[algo],
         "fitness": fitness,
     }
+    if cfg.search.racing:  # a raced record's score is over the seeds its rung reached
+        relevant["racing"] = [list(cfg.search.racing), cfg.search.racing_keep]
     if schedule == "final" and cfg.training.final_steps > cfg.training.total_timesteps:
         relevant["schedule_horizon"] = cfg.training.final_steps
     if domain != "penalty":
@@ -184,6 +194,10 @@ def evaluation_fingerprint(cfg: RunConfig, *, env_variant: str) -> str:
     if division != "signed":
         relevant["key"] = key_version(division)
         relevant["division"] = division
+    from symreward.expr.pset import is_default_primitives
+
+    if not is_default_primitives(cfg.search.primitives):  # the thesis's set: the hash as it was
+        relevant["primitives"] = sorted(cfg.search.primitives)
     spec_name = _env_of(env_variant)
     if spec_name != "CartPole":  # CartPole's hash is what it was before environments were data
         from symreward.envs.spec import env_spec

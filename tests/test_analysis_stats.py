@@ -183,3 +183,23 @@ def test_speedup_with_single_runs_has_no_ci() -> None:
     assert out["median"].text() == "2"
     never = stats.speedup([100, 100], [False, False], [50], [True])
     assert not never["ert"].bounded and never["ert"].text() == "> 4"  # ERT >= 200 vs 50
+
+
+def test_km_median_rows_equal_scipys_row_by_row_with_ties_and_censoring():
+    """The bootstraps' vectorised Kaplan-Meier median (analysis.stats._km_median_rows) is
+    km_median (scipy.stats.ecdf) of each row, exactly, ties and censoring included."""
+    from symreward.analysis.stats import _km_median_rows
+
+    # by hand: at risk 4, 3, 2, 1; S = 0.75 after t=1, 0.75 * 2/3 = 0.5 after the event at 2
+    # (the run censored at 2 is still at risk there), so the median is 2
+    t = np.array([[1.0, 2.0, 2.0, 3.0], [1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]])
+    ok = np.array([[True, True, False, True], [True, True, True, True],
+                   [True, False, False, False]])
+    assert list(_km_median_rows(t, ok)) == [2.0, 2.0, math.inf]
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n = int(rng.integers(1, 12))
+        times = rng.integers(1, 6, size=(4, n)).astype(float) * 1000.0  # many ties
+        reached = rng.random((4, n)) < rng.random()
+        expected = [stats.km_median(ti, oi) for ti, oi in zip(times, reached)]
+        assert list(_km_median_rows(times, reached)) == expected

@@ -87,11 +87,12 @@ def test_speedup_limit_is_base_over_floor() -> None:
     assert stats.speedup_limit(1000.0, None) is None
 
 
-def test_at_least_where_the_estimate_or_its_ci_reaches_the_limit() -> None:
+def test_at_least_only_where_the_estimate_reaches_the_limit() -> None:
     at_floor = stats.Estimate(estimate=4.8, ci_low=3.0, ci_high=4.8, bounded=True, lower_bound=3.0)
     assert at_floor.text(limit=4.8) == "at least 4.8"
     touching = stats.Estimate(estimate=4.0, ci_low=3.0, ci_high=4.9, bounded=True, lower_bound=3.0)
-    assert touching.text(limit=4.8) == "at least 3"
+    # issue 23: only the CI reaches the limit: no "at least <CI low>", the CI is capped instead
+    assert touching.text(limit=4.8) == "4 [3, 4.8] (CI capped at max)"
     assert touching.text(limit=10.0) == "4 [3, 4.9]"
     assert touching.text() == "4 [3, 4.9]" and not touching.reaches(None)
 

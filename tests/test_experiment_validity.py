@@ -217,8 +217,10 @@ def test_v_scales_to_a_tiny_design_and_plans_its_groups():
     assert planned_groups(dataclasses.replace(tiny, algos=("ppo",))) == [
         ("random", "V/ppo/pool"), ("evolve", "V/ppo/fitness/final-512"),
         ("evolve", "V/ppo/fitness/final-1024"), ("evolve", "V/ppo/fitness/compressed-512"),
-        ("evolve", "V/ppo/fitness/compressed-1024"), ("train", "V/ppo/final"),
+        ("evolve", "V/ppo/fitness/compressed-1024"), ("evolve", "V/ppo/fitness/final-512-s4"),
+        ("evolve", "V/ppo/fitness/final-512-s4-rel"), ("train", "V/ppo/final"),
         ("train", "V/ppo/none")]
+    assert v.paired == ((4, False), (4, True))
 
 
 def test_v_runs_every_setting_with_one_seed_per_candidate_and_resumes(tmp_path):
@@ -231,12 +233,25 @@ def test_v_runs_every_setting_with_one_seed_per_candidate_and_resumes(tmp_path):
     con = sqlite3.connect(db)
     seeds = con.execute(
         "SELECT r.group_label, e.canonical_key, e.train_seed FROM evaluations e JOIN runs r"
-        " USING(run_id) WHERE r.group_label LIKE 'V/ppo/fitness/%' ORDER BY e.idx").fetchall()
+        " USING(run_id) WHERE r.group_label LIKE 'V/ppo/fitness/%' AND r.group_label NOT LIKE"
+        " '%-s4%' ORDER BY e.idx").fetchall()
     by_key: dict[str, set[int]] = {}
     for _, key, seed in seeds:
         by_key.setdefault(key, set()).add(seed)
     assert len(by_key) == 4 and all(len(s) == 1 for s in by_key.values())  # same seed per tree
     assert len({next(iter(s)) for s in by_key.values()}) == 4
+    # the paired settings: every candidate on the same 4 common seeds; the relative one beside
+    # no shaping trained on them
+    for group, relative in (("V/ppo/fitness/final-512-s4", False),
+                            ("V/ppo/fitness/final-512-s4-rel", True)):
+        rows = con.execute("SELECT e.operator, e.curve_json, e.fitness, e.components_json FROM "
+                           "evaluations e JOIN runs r USING(run_id) WHERE r.group_label = ?",
+                           (group,)).fetchall()
+        members = [r for r in rows if r[0] != "baseline"]
+        assert len(members) == 4 and len(rows) == 4 + relative
+        assert len({tuple(json.loads(c)["seeds"]) for _, c, _, _ in members}) == 1
+        for _, _, fitness, comps in members:
+            assert fitness == json.loads(comps)["relative" if relative else "absolute"]
     configs = {g: json.loads(c) for g, c in con.execute(
         "SELECT group_label, config_json FROM runs WHERE kind = 'evolve'")}
     big = configs["V/ppo/fitness/compressed-1024"]
@@ -313,7 +328,9 @@ def test_v_end_to_end_gives_the_table_and_the_figure(tmp_path):
     report = json.loads(res.stdout)
     rows = report["validity"]["rows"]
     assert {r["setting"] for r in rows} == {"final, 512 steps", "final, 1,024 steps",
-                                            "compressed, 512 steps", "compressed, 1,024 steps"}
+                                            "compressed, 512 steps", "compressed, 1,024 steps",
+                                            "final, 512 steps, 4 seeds",
+                                            "final, 512 steps, 4 seeds, relative"}
     for r in rows:
         assert r["n"] == 4
         assert r["rho"] is None or (-1.0 <= r["rho"] <= 1.0 and isinstance(r["ci_low"], float))

@@ -109,8 +109,13 @@ def test_speedup_text_words_bounds():
     assert rt.speedup_text({**base, "speedup_median_bounded": False}) == "> 1.6"
     capped = {**base, "speedup_median_bounded": True, "speedup_median_floor_limited": True,
               "max_speedup_median": 2.0}
-    assert rt.speedup_text(capped) == "at least 2"
-    assert rt.speedup_text({**capped, "max_speedup_median": 3.0}) == "at least 1.6"
+    assert rt.speedup_text(capped) == "at least 2"  # the estimate is at the limit
+    # only the CI reaches the limit: the estimate with its CI, cut back to the limit
+    assert rt.speedup_text({**capped, "max_speedup_median": 3.0}) == "2 [1.6, 3] (CI capped at max)"
+    # a slowdown whose CI reaches the limit is never "at least" (it once read "at least 0.667")
+    slow = {**capped, "speedup_median_estimate": 0.8, "speedup_median_ci_low": 0.667,
+            "speedup_median_ci_high": 1.2, "max_speedup_median": 1.0}
+    assert rt.speedup_text(slow) == "0.8 [0.667, 1] (CI capped at max)"
 
 
 def test_comparisons_filtered_to_baseline_and_extra_pairs():

@@ -19,12 +19,16 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
                      help="Training algorithm (training.algo)."),
         click.option("--env", default=None, help="Environment, e.g. CartPole, HighGravity, "
                      "MountainCar-v0, Acrobot-v1 (env; the last two with the RL Zoo's tuned "
-                     "training settings and their own variables)."),
+                     "training settings and their own variables), or any gymnasium id with "
+                     "discrete actions as gym:ID (e.g. gym:Acrobot-v1 or a third-party id, through "
+                     "gymnasium's vector API; slower)."),
         click.option("--runs", type=click.IntRange(min=1), default=None,
                      help="Independent runs; run i uses seed seed_base + i (runs)."),
         click.option("--seed-expr", "seed_exprs", multiple=True, metavar="EXPR",
                      help="Manual individual for the first population (search.seed_exprs; repeatable)."),
-        click.option("--group", default=None, help="Group label stored with the runs (group)."),
+        click.option("--group", default=None,
+                     help="Group label stored with the runs (group; default: 'default' for "
+                          "evolve, 'random' for random-search)."),
         click.option("--db", required=True, type=click.Path(dir_okay=False),
                      help="SQLite store to write (created if missing)."),
         click.option("--resume", is_flag=True, help="Continue the runs of this group in --db."),
@@ -43,10 +47,18 @@ def _options(func: Callable[..., Any]) -> Callable[..., Any]:
                      help="Ray cluster to join, e.g. auto or ray://host:10001 "
                           "(training.ray_address; default: $RAY_ADDRESS or a local Ray)."),
         click.option("--quick", is_flag=True,
-                     help="Small preset (population 48 x 6 generations) that finishes in seconds."),
+                     help="Small preset for a first look: population 48 x 6 generations, "
+                          "each candidate trained for 25 PPO phases (12,800 steps), so 288 "
+                          "evaluations (duplicates reuse a stored result)."),
         click.option("--preset", default=None, metavar="NAME",
                      help="Named config preset applied right after the defaults, e.g. thesis "
                           "(the thesis's ARENA trainers; see symreward.presets)."),
+        click.option("--tensorboard", "tensorboard", default=None, metavar="DIR",
+                     type=click.Path(file_okay=False),
+                     help="Write TensorBoard event files into DIR/<group>/run<id>, one step "
+                          "per generation: the fitness histogram, best, median, distinct keys "
+                          "and reuse (tracking.tensorboard; needs pip install "
+                          "'symreward[tensorboard]')."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end."),
     ]
     for opt in reversed(opts):
@@ -73,17 +85,69 @@ _SHORTCUTS: dict[str, tuple[str, str]] = {
     "training.workers": ("workers", "--workers"),
     "training.workers_force": ("force_workers", "--force-workers"),
     "training.ray_address": ("ray_address", "--ray-address"),
+    "tracking.tensorboard": ("tensorboard", "--tensorboard"),
 }
 
 
-def _resolve(params: dict[str, Any]) -> tuple[Any, bool]:
-    """The run's config, and whether its backend was chosen automatically (none was named)."""
+#: The group ``random-search`` writes its runs to where none is named (``evolve``: the config's
+#: default, ``default``), so the two kinds' runs in one store are two groups that
+#: ``analyze --stats`` compares.
+RANDOM_GROUP = "random"
+
+
+def names_group(*, group: str | None, overrides: Any = (), config_path: Any = None) -> bool:
+    """Whether a layer names the group: the ``--group`` option (``group``), a ``--set group=``
+    item or the TOML file's top-level ``group`` (an unreadable file names none: loading it
+    reports the file)."""
+    import tomllib
+
+    if group is not None:
+        return True
+    if any(str(item).split("=", 1)[0].strip() == "group" for item in overrides):
+        return True
+    if config_path is None:
+        return False
+    try:
+        with open(config_path, "rb") as fh:
+            return "group" in tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+
+
+def default_group(kind: str, *, db: Any, resume: bool, named: bool) -> tuple[str | None, str | None]:
+    """The group a study of ``kind`` takes where no layer names one, and a note to print:
+    ``(None, None)`` for ``evolve`` or a named group; ``random`` for random search, except that
+    ``--resume`` of a store whose random-search runs are in group ``default`` (stores made
+    before random search had its own group) and none in ``random`` resumes those, with a note."""
+    from pathlib import Path
+
+    if kind != "random" or named:
+        return None, None
+    if resume and Path(db).exists():
+        from symreward.store import Store, StoreError
+
+        try:
+            stored = {(r.kind, r.group_label) for r in Store.inspect(db)}
+        except StoreError:
+            return RANDOM_GROUP, None  # the store's own check reports it
+        if ("random", RANDOM_GROUP) not in stored and ("random", "default") in stored:
+            return "default", (f"note: resuming the random-search runs of group 'default' (made "
+                               f"before random search defaulted to group '{RANDOM_GROUP}'); "
+                               "--group chooses another")
+    return RANDOM_GROUP, None
+
+
+def _resolve(params: dict[str, Any], group: str | None = None) -> tuple[Any, bool]:
+    """The run's config, and whether its backend was chosen automatically (none was named).
+    ``group``: the group where no layer names one (:func:`default_group`; None: the config's)."""
     from symreward.backends import load_run_config
     from symreward.config import ConfigError
     from symreward.search.loop import validate_config
 
     options = {key: params[name] for key, (name, _) in _SHORTCUTS.items()}
     options["search.seed_exprs"] = list(params["seed_exprs"]) or None
+    if group is not None and options["group"] is None:
+        options["group"] = group
     try:
         cfg, auto = load_run_config(path=params["config_path"], overrides=params["overrides"],
                                     options=options, quick=params["quick"],
@@ -127,14 +191,11 @@ def _echo_auto_backend(cfg: Any) -> None:
 
 def _config_error_message(exc: Any, options: dict[str, Any], overrides: tuple[str, ...]) -> str:
     """``str(exc)``, with ``config key 'env'`` replaced by ``--env`` when the value at fault is
-    the one the user gave as that option (no ``--set`` of the same key after it)."""
-    text = str(exc)
-    prefix = f"config key {exc.key!r}: "
-    if exc.key not in _SHORTCUTS or options.get(exc.key) is None or not text.startswith(prefix):
-        return text
-    if any(item.split("=", 1)[0].strip() == exc.key for item in overrides):
-        return text
-    return f"{_SHORTCUTS[exc.key][1]}: {text[len(prefix):]}"
+    the one the user gave as that option (:func:`symreward.config.named_by_option`)."""
+    from symreward.config import named_by_option
+
+    return named_by_option(exc, options, overrides,
+                           {key: flag for key, (_, flag) in _SHORTCUTS.items()})
 
 
 class _Progress:
@@ -197,17 +258,45 @@ def _simplified(expr: str, env: str | None = None) -> str:
     return info.simplified if info.simplified is not None else to_infix(tree)
 
 
+def _tracking_dir(cfg: Any) -> str:
+    from symreward.tracking import tracking_dir
+
+    return tracking_dir(cfg)
+
+
+def _check_tracking(cfg: Any, params: dict[str, Any]) -> None:
+    """Refuse, before anything is trained, tracking without the tensorboard package or into a
+    folder that cannot be created (one ``Error:`` line naming the option or config key)."""
+    from symreward.tracking import TrackingError, check_available, check_folder, tracking_dir
+
+    directory = tracking_dir(cfg)
+    if not directory:
+        return
+    option = ("--tensorboard" if params.get("tensorboard") is not None
+              and directory == str(params["tensorboard"]) else "tracking.tensorboard")
+    try:
+        check_available(option)
+        check_folder(directory, option)
+    except TrackingError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
 def _run(kind: str, params: dict[str, Any]) -> None:
     from symreward.backends import BackendError
     from symreward.search.loop import check_study, run_study
     from symreward.store import StoreError
 
-    cfg, auto_backend = _resolve(params)
     db = params["db"]
+    group, note = default_group(kind, db=db, resume=params["resume"], named=names_group(
+        group=params["group"], overrides=params["overrides"], config_path=params["config_path"]))
+    cfg, auto_backend = _resolve(params, group)
+    if note:
+        click.echo(note, err=True)
     try:
         check_study(db, cfg, kind=kind, resume=params["resume"])
     except StoreError as exc:
         raise click.UsageError(str(exc)) from None
+    _check_tracking(cfg, params)
     try:
         evaluator = _make_evaluator(cfg)
     except (ValueError, TypeError) as exc:
@@ -220,9 +309,12 @@ def _run(kind: str, params: dict[str, Any]) -> None:
 
     torch.set_num_threads(1)
     progress = _Progress(cfg.runs, bar=sys.stdout.isatty() and not params["as_json"])
+    from symreward.tracking import search_tracking
+
     try:
-        result = run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
-                           on_generation=progress)
+        with search_tracking(cfg, kind=kind, forward=progress) as on_generation:
+            result = run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
+                               on_generation=on_generation)
     except StoreError as exc:
         raise click.UsageError(str(exc)) from None
     except BackendError as exc:
@@ -237,8 +329,11 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         close = getattr(evaluator, "close", None)
         if close is not None:
             close()
+    from symreward.baselines import NO_BASELINE, describe, paired_baseline
+
     best = result.best
     simplified = _simplified(best["expr"], cfg.env) if best else None
+    baseline = paired_baseline(best["components"]) if best else None
     if params["as_json"]:
         click.echo(json.dumps({
             "kind": kind,
@@ -247,15 +342,20 @@ def _run(kind: str, params: dict[str, Any]) -> None:
                 "expr": best["expr"], "simplified": simplified, "fitness": best["fitness"],
                 "components": best["components"], "run_id": best["run_id"],
                 "generation": best["generation"],
+                **({"selected": best["selected"]} if "selected" in best else {}),
+                "baseline": baseline,
+                **({} if baseline is not None else {"baseline_note": NO_BASELINE}),
             },
             "evaluations": result.evaluations,
             "reused": result.reused,
             "runs": [
                 {"run_id": r.run_id, "seed": r.seed, "evaluations": r.evaluations,
                  "reused": r.reused, "best_fitness": r.best["fitness"] if r.best else None,
-                 "best_expr": r.best["expr"] if r.best else None}
+                 "best_expr": r.best["expr"] if r.best else None,
+                 "best_baseline": paired_baseline(r.best["components"]) if r.best else None}
                 for r in result.runs
             ],
+            **({"tensorboard": _tracking_dir(cfg)} if _tracking_dir(cfg) else {}),
         }))
         return
     share = 100.0 * result.reused / max(result.evaluations, 1)
@@ -264,12 +364,34 @@ def _run(kind: str, params: dict[str, Any]) -> None:
                f"({result.reused} reused, {share:.1f}%), store {db}")
     for r in result.runs:
         if r.best:
-            click.echo(f"  run {r.run_id} (seed {r.seed}): best fitness {r.best['fitness']:.2f}")
-    if best is not None:
+            picked = (f" re-scored (selected at {r.best['selected']['fitness']:.2f})"
+                      if "selected" in r.best else "")
+            mine = paired_baseline(r.best["components"])
+            beside = (f"; no shaping on the same seeds {mine['baseline']:.2f}, gain "
+                      f"{mine['gain']:+.2f}" if mine is not None else "")
+            click.echo(f"  run {r.run_id} (seed {r.seed}): best fitness {r.best['fitness']:.2f}"
+                       + picked + beside)
+    if best is not None and "selected" in best:
+        gap = best["selected"]["fitness"] - best["fitness"]
+        click.echo(f"best fitness: {best['fitness']:.2f} re-scored on "
+                   f"{cfg.search.rescore_seeds} held-out seeds (run {best['run_id']}; the search "
+                   f"selected it at {best['selected']['fitness']:.2f}: winner's curse {gap:+.2f})")
+    elif best is not None:
         click.echo(f"best fitness: {best['fitness']:.2f} "
                    f"(run {best['run_id']}, generation {best['generation']})")
+    if best is not None:
         click.echo(f"  expr:       {best['expr']}")
         click.echo(f"  simplified: {simplified}")
+        click.echo(f"  baseline:   {describe(baseline) if baseline else NO_BASELINE}")
+        if baseline is not None and not baseline["beats"]:
+            click.echo("  the search's best does not beat the unshaped baseline on the same "
+                       "seeds: no tree it found improves on no shaping there")
+    if best is not None and cfg.fitness.relative:
+        click.echo("  (fitness: the paired gain over no shaping trained on the same seeds, "
+                   "less the function's penalties; 0 = no better than no shaping)")
+    if _tracking_dir(cfg):
+        click.echo(f"TensorBoard events in {_tracking_dir(cfg)} "
+                   f"(tensorboard --logdir {_tracking_dir(cfg)})")
 
 
 @click.command("evolve")
@@ -287,5 +409,9 @@ def evolve(**params: Any) -> None:
 @click.command("random-search")
 @_options
 def random_search(**params: Any) -> None:
-    """Random search baseline: population x generations random trees, scored like evolve."""
+    """Random search baseline: population x generations random trees, scored like evolve.
+
+    Its runs go to group 'random' unless --group (or the config) names one, so an evolve and a
+    random search in one store are two groups that analyze --stats compares.
+    """
     _run("random", params)

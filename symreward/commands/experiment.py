@@ -59,7 +59,9 @@ def show_cmd(name: str, scale: float) -> None:
     if run.kind == "validity":
         click.echo(f"#   candidates: {run.candidates} of a pool of {run.pool_population}; fitness "
                    f"settings: {', '.join(run.schedules)} x {', '.join(map(str, run.fitness_steps))}"
-                   " steps")
+                   " steps" + "".join(f"; {run.schedules[0]} {run.fitness_steps[0]} steps on {k} "
+                                      f"common seeds, {'relative' if rel else 'absolute'}"
+                                      for k, rel in run.paired))
     if run.final_steps:
         first = run.final_seed_base
         seeds = f"{run.final_seeds} seeds ({first}-{first + run.final_seeds - 1})"
@@ -166,12 +168,25 @@ def _note_scaled_final(exp: Any, run: Any, scale: float) -> None:
               help="D only: run only this environment's searches and trainings (repeatable, "
                    "e.g. MountainCar-v0); the seeds stay the whole design's, so a later "
                    "--resume adds the rest.")
+@click.option("--tensorboard", "tensorboard", default=None, metavar="DIR",
+              type=click.Path(file_okay=False),
+              help="Write TensorBoard event files of every search into DIR/<group>/run<id> "
+                   "(tracking.tensorboard; needs pip install 'symreward[tensorboard]').")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object at the end.")
 def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
             overrides: tuple[str, ...], final_steps: int | None, final_seeds: int | None,
             candidates_from: str | None, preset: str | None, algos: tuple[str, ...],
-            envs: tuple[str, ...], as_json: bool) -> None:
+            envs: tuple[str, ...], as_json: bool, tensorboard: str | None = None) -> None:
     """Run experiment NAME (A1, A2, A3, A4, B, C, D, V) or 'all' into one store."""
+    if tensorboard is not None:
+        from symreward.tracking import TrackingError, check_available, check_folder
+
+        try:
+            check_available("--tensorboard")
+            check_folder(tensorboard, "--tensorboard")
+        except TrackingError as exc:
+            raise click.UsageError(str(exc)) from None
+        overrides = (*overrides, f"tracking.tensorboard={json.dumps(str(tensorboard))}")
     import torch
 
     from symreward.config import ConfigError
@@ -223,7 +238,9 @@ def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
         click.echo(json.dumps({"scale": scale, "experiments": summaries}, indent=2))
         return
     for s in summaries:
-        click.echo(f"experiment {s['experiment']}: {len(s['stages'])} stages, {s['runs']} runs in {db}")
+        stages, runs = len(s["stages"]), s["runs"]
+        click.echo(f"experiment {s['experiment']}: {stages} stage{'s' if stages != 1 else ''}, "
+                   f"{runs} run{'s' if runs != 1 else ''} in {db}")
         width = max([24, *(len(st["group"]) for st in s["stages"])])
         for st in s["stages"]:
             extra = (f"best {st['best_fitness']:.1f}: {st['best_expr']}" if st.get("best_expr")

@@ -125,6 +125,9 @@ class Experiment:
     pool_population: int = 0
     schedules: tuple[str, ...] = ()
     fitness_steps: tuple[int, ...] = ()
+    #: V: settings beside schedules x fitness_steps, at the first schedule and budget:
+    #: ``(seeds, relative)`` of symreward.config.FitnessConfig (paired multi-seed fitness).
+    paired: tuple[tuple[int, bool], ...] = ()
     candidates_from: str = ""
     preset: str | None = None
     final_seed_base: int = 0
@@ -205,6 +208,7 @@ def _parse(data: dict[str, Any], *, source: str) -> Experiment:
         pool_population=int(data.get("pool_population", 0)),
         schedules=tuple(data.get("schedules", ())),
         fitness_steps=tuple(int(v) for v in data.get("fitness_steps", ())),
+        paired=tuple(_paired_setting(name, v) for v in data.get("paired", ())),
         preset=_optional_str(name, data, "preset"),
         final_seed_base=_optional_seed(name, data, "final_seed_base") or 0,
         envs=tuple(str(e) for e in data.get("envs", ())),
@@ -306,6 +310,16 @@ def _check_envs(exp: Experiment) -> None:
         if {"env", "runs", "search.population", "search.generations"} & set(settings):
             raise ExperimentError(f"experiment {exp.name!r}: search_env may not set env, runs, "
                                   "population or generations (the budgets stay equal)")
+
+
+def _paired_setting(name: str, value: Any) -> tuple[int, bool]:
+    """One ``paired`` entry of V: ``{seeds = S, relative = true|false}``."""
+    if (not isinstance(value, dict) or set(value) != {"seeds", "relative"}
+            or not isinstance(value["seeds"], int) or isinstance(value["seeds"], bool)
+            or value["seeds"] < 1 or not isinstance(value["relative"], bool)):
+        raise ExperimentError(f"experiment {name!r}: each paired setting must be "
+                              f"{{seeds = S >= 1, relative = true|false}}, got {value!r}")
+    return int(value["seeds"]), bool(value["relative"])
 
 
 def _check_validity(exp: Experiment) -> None:

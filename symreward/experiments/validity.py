@@ -10,7 +10,9 @@ Per algorithm ``<algo>``, into one store (groups in run order):
 2. Candidates (:func:`select_candidates`): the pool's distinct canonical keys sorted by fitness,
    ``candidates`` of them at evenly spaced ranks (the lowest, the highest and between), so they
    span the pool's fitness range. Deterministic given the store.
-3. ``V/<algo>/fitness/<schedule>-<steps>`` (one per schedule x fitness budget): each
+3. ``V/<algo>/fitness/<schedule>-<steps>`` (one per schedule x fitness budget, and one per
+   ``paired`` setting, ``...-s<seeds>[-rel]``, on that many common seeds, scored absolutely
+   or relative to no shaping trained on them: :mod:`symreward.search.paired`): each
    candidate's fitness under that setting, stored as a one-generation evolution run whose
    population is exactly the candidates (``search.seed_exprs``, no reuse), so every
    candidate trains with the same seed, ``train_seed(seed_base, 0, i)``, in every setting. A
@@ -56,7 +58,7 @@ __all__ = ["Candidate", "select_candidates", "planned_validity_groups", "run_val
 RESERVED_KEYS = frozenset({
     "runs", "group", "training.algo", "training.phases", "training.final_steps",
     "fitness.schedule", "search.population", "search.generations", "search.seed_exprs",
-    "search.reuse",
+    "search.reuse", "fitness.seeds", "fitness.relative",
 })
 #: Penalty weights that V scales with a setting's phases (a ``--set`` value is the standard).
 _PER_PHASE_KEYS = ("fitness.lambda_domain", "fitness.lambda_const")
@@ -101,14 +103,22 @@ def select_candidates(evaluations: Sequence[Mapping[str, Any]], n: int) -> list[
                       int(r["eval_id"])) for i, r in enumerate(ranked)]
 
 
-def fitness_group(algo: str, schedule: str, steps: int) -> str:
-    """Group label of V's fitness setting (``steps``: the definition's nominal budget)."""
-    return f"V/{algo}/fitness/{schedule}-{steps}"
+def fitness_group(algo: str, schedule: str, steps: int, seeds: int = 1,
+                  relative: bool = False) -> str:
+    """Group label of V's fitness setting (``steps``: the definition's nominal budget;
+    ``-s<seeds>`` and ``-rel`` mark the paired multi-seed settings)."""
+    return (f"V/{algo}/fitness/{schedule}-{steps}" + (f"-s{seeds}" if seeds > 1 else "")
+            + ("-rel" if relative else ""))
 
 
-def _settings(exp: Experiment) -> list[tuple[str, int]]:
-    """(schedule, nominal steps) of every fitness setting, the standard one first."""
-    return [(s, n) for s in exp.schedules for n in exp.fitness_steps]
+Setting = tuple[str, int, int, bool]  # schedule, nominal steps, seeds, relative
+
+
+def _settings(exp: Experiment) -> list[Setting]:
+    """Every fitness setting, the standard one first: schedules x budgets on one seed each,
+    then the ``paired`` settings (seeds, relative) at the first schedule and budget."""
+    plain = [(s, n, 1, False) for s in exp.schedules for n in exp.fitness_steps]
+    return plain + [(exp.schedules[0], exp.fitness_steps[0], k, rel) for k, rel in exp.paired]
 
 
 def planned_validity_groups(exp: Experiment) -> list[tuple[str, str]]:
@@ -117,7 +127,7 @@ def planned_validity_groups(exp: Experiment) -> list[tuple[str, str]]:
     for algo in exp.algos:
         if not exp.candidates_from:
             out.append(("random", f"V/{algo}/pool"))
-        out += [("evolve", fitness_group(algo, s, n)) for s, n in _settings(exp)]
+        out += [("evolve", fitness_group(algo, *setting)) for setting in _settings(exp)]
         out += [("train", f"V/{algo}/final"), ("train", f"V/{algo}/none")]
     return out
 
@@ -166,18 +176,21 @@ def _standard(ctx: Any, algo: str) -> Any:
     return load_config(options={"training.algo": algo}, overrides=ctx.overrides)
 
 
-def _setting_options(exp: Experiment, algo: str, schedule: str, steps: int,
-                     standard: Any) -> dict[str, Any]:
+def _setting_options(exp: Experiment, algo: str, schedule: str, steps: int, seeds: int,
+                     relative: bool, standard: Any) -> dict[str, Any]:
     """Config keys of one fitness setting: the definition's ``[search]`` keys (how V runs,
-    e.g. its backend), whole phases nearest ``steps`` (at least one) and the penalty weights
-    per phase of the standard fitness."""
+    e.g. its backend), whole phases nearest ``steps`` (at least one), the penalty weights
+    per phase of the standard fitness, and the paired fitness's seeds and relative score where
+    they differ from the standard's (so the plain settings' configs stay as they were)."""
     phases = max(1, round(steps / standard.training.phase_steps))
     ratio = phases / standard.training.phases
     f = standard.fitness
+    paired = ({"fitness.seeds": seeds, "fitness.relative": relative}
+              if (seeds, relative) != (1, False) else {})
     return {**exp.search, "runs": 1, "training.algo": algo, "search.generations": 1,
             "fitness.schedule": schedule, "training.phases": phases,
             "fitness.lambda_domain": f.lambda_domain * ratio,
-            "fitness.lambda_const": f.lambda_const * ratio}
+            "fitness.lambda_const": f.lambda_const * ratio, **paired}
 
 
 def _stage_context(ctx: Any) -> Any:
@@ -208,9 +221,9 @@ def _run_algo(exp: Experiment, ctx: Any, algo: str) -> list[dict[str, Any]]:
     ctx.echo(f"[{exp.name}] {algo}: {len(candidates)} candidates from {pool_group!r}, fitness "
              f"{candidates[0].pool_fitness:.1f} .. {candidates[-1].pool_fitness:.1f}")
     groups = []
-    for schedule, steps in settings:
-        options = _setting_options(exp, algo, schedule, steps, standard)
-        group = fitness_group(algo, schedule, steps)
+    for setting in settings:
+        options = _setting_options(exp, algo, *setting, standard)
+        group = fitness_group(algo, *setting)
         groups.append(group)
         stages.append(search(exp, sctx, "evolve", group, {
             **options, "search.population": len(candidates),

@@ -58,16 +58,24 @@ def deepest_full_tree(arity: int, limit: int = MAX_NODES) -> int:
 class Individual(gp.PrimitiveTree):
     """A GP tree with its search bookkeeping.
 
-    ``fitness``: total fitness (None until evaluated); ``eval_id``: the store row of its latest
+    ``fitness``: total fitness (None until evaluated); ``rung``: the deepest racing rung its
+    evaluation reached (0 without racing); ``eval_id``: the store row of its latest
     evaluation; ``operator`` / ``parents``: how it was made (parent eval_ids).
     """
 
     def __init__(self, content: Sequence[Any]) -> None:
         super().__init__(content)
         self.fitness: float | None = None
+        self.rung: int = 0
         self.eval_id: int | None = None
         self.operator: str = "init"
         self.parents: tuple[int, ...] = ()
+
+    @property
+    def rank(self) -> tuple[int, float | None]:
+        """What selection compares: the racing rung reached, then the fitness there (a
+        survivor of a deeper rung outranks a candidate the race dropped earlier)."""
+        return (self.rung, self.fitness)
 
 
 class Operators:
@@ -122,7 +130,7 @@ class Operators:
     def select(self, population: Sequence[Individual], k: int) -> list[Individual]:
         if any(ind.fitness is None for ind in population):
             raise ValueError("selection needs every individual evaluated")
-        return tools.selTournament(population, k, tournsize=self._tournament, fit_attr="fitness")
+        return tools.selTournament(population, k, tournsize=self._tournament, fit_attr="rank")
 
 
 def _check_limits(

@@ -40,8 +40,9 @@ from symreward.search.individual import (
     Individual, Operators, check_rng_state, rng_state, set_rng_state,
 )
 from symreward.search.preflight import Kind, check_study, open_runs, validate_config
-from symreward.search.scoring import Scorer, generation_stats, is_finite, is_int, train_seed
-from symreward.store import EvaluationRecord, RunInfo, Store, StoreError
+from symreward.search.scoring import Scorer, generation_stats, is_finite, is_int
+from symreward.search.seeds import common_seeds, held_out_seeds, train_seed
+from symreward.store import RESCORE, EvaluationRecord, RunInfo, Store, StoreError
 
 __all__ = [
     "Kind",
@@ -61,7 +62,8 @@ _CHECKPOINT_FORMAT = 1
 class GenerationReport:
     """Sent to ``on_generation`` when a run starts or resumes (``stats`` None, ``generation`` =
     the first generation still to do) and after each committed generation. ``wall_s``: the
-    generation's wall time."""
+    generation's wall time; ``fitnesses``: each member's fitness, in population order (empty
+    when ``stats`` is None)."""
 
     run_index: int
     run_id: int
@@ -70,6 +72,7 @@ class GenerationReport:
     stats: dict[str, Any] | None
     trained: int
     wall_s: float
+    fitnesses: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -150,7 +153,7 @@ class _Run:
         self.store = store
         self.run = run
         self.run_index = run_index
-        self.pset = gp_pset(s.division, env=cfg.env)
+        self.pset = gp_pset(s.division, env=cfg.env, primitives=s.primitives)
         self.ops = Operators(
             self.pset, init_depth=(s.init_min_depth, s.init_max_depth),
             mut_depth=(s.mut_min_depth, s.mut_max_depth), max_depth=s.max_depth,
@@ -183,7 +186,7 @@ class _Run:
 
     def _next(self, pop: Sequence[Individual]) -> list[Individual]:
         s = self.cfg.search
-        ranked = sorted(range(len(pop)), key=lambda i: (-pop[i].fitness, i))
+        ranked = sorted(range(len(pop)), key=lambda i: (-pop[i].rung, -pop[i].fitness, i))
         elites = []
         for i in ranked[: s.elitism]:
             e = Individual(list(pop[i]))
@@ -240,11 +243,56 @@ class _Run:
             _check_checkpoint(state, generation=gen, kind=self.kind, population=expected)
         except ValueError as exc:
             raise self._bad_checkpoint(gen, str(exc)) from None
+        self._check_against_store(gen, state)
         return ckpt
 
+    def _check_against_store(self, gen: int, state: dict[str, Any]) -> None:
+        """The checkpoint agrees with the rows it was committed with: it is the one of the run's
+        last committed generation, and its members are that generation's evaluations, in order.
+
+        Raises:
+            StoreError: naming what disagrees.
+        """
+        committed = self.store.generation_count(self.run.run_id)
+        if gen + 1 != committed:
+            raise self._bad_checkpoint(gen, f"the run has committed {committed} generations, so "
+                                            f"its checkpoint must be of generation {committed - 1}")
+        if not state["population"]:
+            return
+        ids = self.store.generation_eval_ids(self.run.run_id, gen)
+        for i, member in enumerate(state["population"]):
+            if i >= len(ids) or member["eval_id"] != ids[i]:
+                stored = f"evaluation {ids[i]}" if i < len(ids) else "no evaluation"
+                raise self._bad_checkpoint(gen, f"population[{i}].eval_id is "
+                                                f"{member['eval_id']}, but index {i} of "
+                                                f"generation {gen} is {stored}")
+
+    def check_resumable(self) -> None:
+        """Everything :meth:`execute` reads from the checkpoint, checked without using it (the
+        RNG states stay as they are): a run with committed generations has a checkpoint, its
+        structure is sound and agrees with the store, and its members parse.
+
+        Raises:
+            StoreError: naming the store, the run and what is wrong.
+        """
+        ckpt = self._load_checkpoint()
+        if ckpt is None:
+            committed = self.store.generation_count(self.run.run_id)
+            if committed:
+                raise self._bad_checkpoint(None, f"it is missing, though the run has committed "
+                                                 f"{committed} generations")
+            return
+        self._population(*ckpt)
+
     def _restore(self, generation: int, state: dict[str, Any]) -> list[Individual]:
-        """The checkpointed population, parsed by the whitelist parser; then the RNG states.
-        ``state`` has passed :func:`_check_checkpoint`."""
+        """The checkpointed population (:meth:`_population`); then the RNG states."""
+        pop = self._population(generation, state)
+        set_rng_state(state["rng"])
+        return pop
+
+    def _population(self, generation: int, state: dict[str, Any]) -> list[Individual]:
+        """The checkpointed population, parsed by the whitelist parser. ``state`` has passed
+        :func:`_check_checkpoint`."""
         from symreward.expr import ExprError, parse_expr
 
         pop = []
@@ -258,7 +306,16 @@ class _Run:
             ind = Individual(list(tree))
             ind.eval_id, ind.fitness = member["eval_id"], float(member["fitness"])
             pop.append(ind)
-        set_rng_state(state["rng"])
+        if self.cfg.search.racing:  # each member's rung, as its evaluation row records it
+            rungs = self.store.evaluation_components([ind.eval_id for ind in pop], "rung")
+            for i, ind in enumerate(pop):
+                rung = rungs.get(ind.eval_id)
+                if not (is_finite(rung) and rung == int(rung)
+                        and 0 <= rung < len(self.cfg.search.racing)):
+                    raise self._bad_checkpoint(generation, f"population[{i}]'s evaluation "
+                                                           f"{ind.eval_id} records no racing "
+                                                           f"rung ({rung!r})")
+                ind.rung = int(rung)
         return pop
 
     def execute(self) -> RunResult:
@@ -286,23 +343,60 @@ class _Run:
             else:
                 pop = self._next(pop)
             records, trained, _ = self.scorer.score(gen, pop, self.run.seed)
-            stats = generation_stats(records)
+            stats = generation_stats(records[:len(pop)])  # the baseline row is not a member
+            if self.scorer.paired:
+                stats.update(trainings=trained, env_steps=trained * cfg.training.total_timesteps)
             members = [
-                {"expr": rec.expr, "fitness": rec.fitness} for rec in records
+                {"expr": rec.expr, "fitness": rec.fitness} for rec in records[:len(pop)]
             ]
-            ids = self._commit(gen, records, stats, members, finish=gen == G - 1)
+            ids = self._commit(gen, records, stats, members,
+                               finish=gen == G - 1 and not cfg.search.rescore_top)
             for ind, rec, eid in zip(pop, records, ids):
                 ind.fitness, ind.eval_id = rec.fitness, eid
+                ind.rung = int(rec.components.get("rung", 0))
             if self.on_generation is not None:
                 self.on_generation(GenerationReport(
-                    self.run_index, run_id, gen, G, stats, trained, time.perf_counter() - start
+                    self.run_index, run_id, gen, G, stats, trained, time.perf_counter() - start,
+                    tuple(float(m["fitness"]) for m in members),
                 ))
             gen += 1
-        if ckpt is not None and ckpt[0] + 1 >= G and self.run.status != "finished":
+        if cfg.search.rescore_top and not store.rescore_count(run_id):
+            self._rescore()
+        elif ckpt is not None and ckpt[0] + 1 >= G and self.run.status != "finished":
             store.set_status(run_id, "finished")  # normally done by the last commit
         best = store.best_evaluation([run_id])
         n, reused = store.count_evaluations([run_id])
         return RunResult(run_id, self.run.seed, best, n, reused)
+
+    def _search_seeds(self) -> set[int]:
+        """Every agent seed the run's generations trained with (a function of the config and
+        the run seed: :mod:`symreward.search.seeds`)."""
+        cfg, seed = self.cfg, self.run.seed
+        if self.scorer.paired:
+            return {s for g in range(cfg.search.generations)
+                    for s in common_seeds(seed, g, cfg.fitness.seeds)}
+        return {train_seed(seed, g, i) for g in range(cfg.search.generations)
+                for i in range(cfg.search.population)}
+
+    def _rescore(self) -> None:
+        """Re-score the run's ``search.rescore_top`` best distinct trees on
+        ``search.rescore_seeds`` held-out seeds (none the search trained with; the baseline on
+        them too with ``fitness.relative``), trained afresh, and store them as operator
+        ``rescore`` rows of generation ``search.generations`` (parents: the pick), finishing the
+        run in the same transaction. The run's pick is then the best re-scored tree."""
+        from symreward.expr import parse_expr
+
+        s, run_id = self.cfg.search, self.run.run_id
+        picks = self.store.top_distinct(run_id, s.rescore_top)
+        pop = []
+        for pick in picks:
+            ind = Individual(list(parse_expr(pick["expr"], self.pset)))
+            ind.operator, ind.parents = RESCORE, (pick["eval_id"],)
+            pop.append(ind)
+        seeds = held_out_seeds(self.run.seed, s.rescore_seeds, self._search_seeds())
+        records, _, _ = self.scorer.score(s.generations, pop, self.run.seed, seeds=seeds,
+                                          fresh=True)
+        self.store.commit_rescores(run_id, s.generations, records)
 
     def _commit(
         self, gen: int, records: list[EvaluationRecord], stats: dict[str, Any],
@@ -323,6 +417,37 @@ class _Run:
         )
 
 
+def _check_stored_data(
+    store: Store, cfg: RunConfig, kind: Kind, evaluator: Evaluator, *, resume: bool
+) -> None:
+    """Refuse, before the study writes anything (its runs, their status, a generation), what
+    it would read from the store and refuse later: with ``resume``, the checkpoints of the runs
+    it resumes (:meth:`_Run.check_resumable`, all of them before the first one continues), and
+    the stored evaluations it may reuse (:func:`~symreward.search.scoring.check_reusable`).
+    The same checks run again when the data is used.
+
+    Raises:
+        StoreError: naming the store, the run or evaluation and what is wrong.
+    """
+    from symreward.canonical import evaluation_fingerprint
+    from symreward.envs import resolve_env
+    from symreward.search.scoring import check_reusable
+
+    seeds = range(cfg.seed_base, cfg.seed_base + cfg.runs)
+    resumed = ([r for r in store.runs(kind=kind, group_label=cfg.group) if r.seed in seeds]
+               if resume else [])
+    for i, run in enumerate(resumed):
+        _Run(cfg, kind, store, run, i, evaluator, None).check_resumable()
+    reuse = cfg.search.reuse
+    if reuse == "run":
+        for run in resumed:
+            check_reusable(store, run.eval_fingerprint or "", run_ids=[run.run_id])
+    elif reuse != "off":
+        new = evaluation_fingerprint(cfg, env_variant=resolve_env(cfg.env)[0])
+        for fingerprint in sorted({new, *(r.eval_fingerprint or "" for r in resumed)}):
+            check_reusable(store, fingerprint)
+
+
 def run_study(
     cfg: RunConfig,
     db: str | Path,
@@ -333,7 +458,9 @@ def run_study(
     on_generation: Callable[[GenerationReport], None] | None = None,
 ) -> StudyResult:
     """Run (or, with ``resume``, continue) ``cfg.runs`` independent runs into the store ``db``.
-    On any error, the study's unfinished runs are marked ``failed``.
+    What the store holds that the study would refuse (a checkpoint, an evaluation to reuse:
+    :func:`_check_stored_data`) is refused before anything is written, so such a refusal leaves
+    the store as it was; on any later error, the study's unfinished runs are marked ``failed``.
 
     Raises:
         StoreError: see :func:`check_study` and :func:`~symreward.search.preflight.open_runs`; a fault of the store file
@@ -344,6 +471,7 @@ def run_study(
     outer = rng_state()
     results: list[RunResult] = []
     with Store.open(db, create=True) as store:
+        _check_stored_data(store, cfg, kind, evaluator, resume=resume)
         runs = open_runs(store, cfg, kind, resume=resume)
         try:
             for i, run in enumerate(runs):
