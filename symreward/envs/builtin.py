@@ -47,48 +47,54 @@ CARTPOLE = EnvSpec(
 #: RL Baselines3 Zoo, ``hyperparams/ppo.yml`` and ``hyperparams/dqn.yml`` (DLR-RM/rl-baselines3-
 #: zoo), entry ``MountainCar-v0``. PPO: n_envs 16, n_steps 16, gae_lambda 0.98, gamma 0.99,
 #: n_epochs 4, ent_coef 0.0, SB3 defaults elsewhere (learning_rate 3e-4 constant, batch_size 64
-#: -> 16*16/64 = 4 minibatches, clip_range 0.2, vf_coef 0.5, max_grad_norm 0.5); ``normalize:
-#: true`` (VecNormalize of the observations) has no counterpart here. DQN: learning_rate 4e-3,
-#: batch_size 128, buffer_size 10000, learning_starts 1000, gamma 0.98, target_update_interval
-#: 600 env steps (= 37.5 trains at train_freq 16; 38 trains here, ours count trains),
-#: train_freq 16, exploration_fraction 0.2, exploration_final_eps 0.07, net_arch [256, 256];
-#: gradient_steps 8 has no counterpart (one gradient step per train here).
+#: -> 16*16/64 = 4 minibatches, clip_range 0.2, vf_coef 0.5, max_grad_norm 0.5), ``normalize:
+#: true`` (VecNormalize of observations and rewards, gamma 0.99: normalize_obs and
+#: normalize_reward). DQN: learning_rate 4e-3, batch_size 128, buffer_size 10000,
+#: learning_starts 1000, gamma 0.98, target_update_interval 600 env steps (= 37.5 trains at
+#: train_freq 16; 38 trains here, ours count trains), train_freq 16, gradient_steps 8,
+#: exploration_fraction 0.2, exploration_final_eps 0.07, net_arch [256, 256].
+#: tests/test_envs_zoo_layers.py compares these with the Zoo's files.
 _MOUNTAINCAR_LAYER = MappingProxyType({
     "training.ppo.num_envs": 16, "training.ppo.num_steps": 16, "training.ppo.num_minibatches": 4,
     "training.ppo.update_epochs": 4, "training.ppo.gamma": 0.99, "training.ppo.gae_lambda": 0.98,
     "training.ppo.ent_coef": 0.0, "training.ppo.learning_rate": 3e-4,
     "training.ppo.anneal_lr": False, "training.ppo.clip_coef": 0.2, "training.ppo.vf_coef": 0.5,
-    "training.ppo.max_grad_norm": 0.5,
+    "training.ppo.max_grad_norm": 0.5, "training.ppo.normalize_obs": True,
+    "training.ppo.normalize_reward": True,
     "training.dqn.learning_rate": 4e-3, "training.dqn.batch_size": 128,
     "training.dqn.buffer_size": 10_000, "training.dqn.learning_starts": 1000,
     "training.dqn.gamma": 0.98, "training.dqn.target_network_frequency": 38,
-    "training.dqn.train_frequency": 16, "training.dqn.exploration_fraction": 0.2,
+    "training.dqn.train_frequency": 16, "training.dqn.gradient_steps": 8,
+    "training.dqn.exploration_fraction": 0.2,
     "training.dqn.end_e": 0.07, "training.dqn.hidden": [256, 256],
 })
 
 #: RL Baselines3 Zoo, ``hyperparams/ppo.yml`` and ``hyperparams/dqn.yml``, entry ``Acrobot-v1``.
 #: PPO: n_envs 16, n_steps 256, gae_lambda 0.94, gamma 0.99, n_epochs 4, ent_coef 0.0, SB3
 #: defaults elsewhere (learning_rate 3e-4 constant, batch_size 64 -> 16*256/64 = 64
-#: minibatches, clip_range 0.2, vf_coef 0.5, max_grad_norm 0.5); ``normalize: true``
-#: (VecNormalize) has no counterpart. DQN: learning_rate 6.3e-4, batch_size 128, buffer_size
-#: 50000, learning_starts 0, gamma 0.99, target_update_interval 250 env steps (= 62.5 trains at
-#: train_freq 4; 63 here), train_freq 4, exploration_fraction 0.12, exploration_final_eps 0.1,
-#: net_arch [256, 256]; gradient_steps -1 (as many as env steps) has no counterpart.
+#: minibatches, clip_range 0.2, vf_coef 0.5, max_grad_norm 0.5), ``normalize: true``
+#: (VecNormalize of observations and rewards). DQN: learning_rate 6.3e-4, batch_size 128,
+#: buffer_size 50000, learning_starts 0, gamma 0.99, target_update_interval 250 env steps
+#: (= 62.5 trains at train_freq 4; 63 here), train_freq 4, gradient_steps -1 (SB3: as many as
+#: the env steps of the rollout, train_freq x n_envs 1 = 4), exploration_fraction 0.12,
+#: exploration_final_eps 0.1, net_arch [256, 256].
 _ACROBOT_LAYER = MappingProxyType({
     "training.ppo.num_envs": 16, "training.ppo.num_steps": 256,
     "training.ppo.num_minibatches": 64, "training.ppo.update_epochs": 4,
     "training.ppo.gamma": 0.99, "training.ppo.gae_lambda": 0.94, "training.ppo.ent_coef": 0.0,
     "training.ppo.learning_rate": 3e-4, "training.ppo.anneal_lr": False,
     "training.ppo.clip_coef": 0.2, "training.ppo.vf_coef": 0.5, "training.ppo.max_grad_norm": 0.5,
+    "training.ppo.normalize_obs": True, "training.ppo.normalize_reward": True,
     "training.dqn.learning_rate": 6.3e-4, "training.dqn.batch_size": 128,
     "training.dqn.buffer_size": 50_000, "training.dqn.learning_starts": 0,
     "training.dqn.gamma": 0.99, "training.dqn.target_network_frequency": 63,
-    "training.dqn.train_frequency": 4, "training.dqn.exploration_fraction": 0.12,
+    "training.dqn.train_frequency": 4, "training.dqn.gradient_steps": 4,
+    "training.dqn.exploration_fraction": 0.12,
     "training.dqn.end_e": 0.1, "training.dqn.hidden": [256, 256],
 })
 
 _ZOO = ("RL Baselines3 Zoo (DLR-RM/rl-baselines3-zoo) hyperparams/ppo.yml and "
-        "hyperparams/dqn.yml, entry {}; VecNormalize and gradient_steps have no counterpart")
+        "hyperparams/dqn.yml, entry {}")
 
 MOUNTAINCAR = EnvSpec(
     name="MountainCar-v0", gym_id="MountainCar-v0", variables=("position", "velocity"),

@@ -3,8 +3,11 @@
 K agents, each with E envs, a replay buffer of ``buffer_size`` transitions, a Q-network and a
 target network, all stacked along a leading K axis. Every ``train_frequency`` iterations the
 chunk of transitions just collected gets its shaping term (one evaluation per distinct expression
-for the whole chunk), is written to the replay buffers, and every agent does one TD update on its
-own minibatch. Epsilon-greedy decisions, random actions, reset noise and replay indices come from
+for the whole chunk), is written to the replay buffers, and every agent does ``gradient_steps``
+TD updates (a train), each on a minibatch of its own (SB3's ``gradient_steps``; gradient step j
+of the run draws replay stream counter j, so one step per train draws what it always drew).
+The target network is copied every ``target_network_frequency`` trains; a train's ``td_loss``
+and ``q_mean`` are the means over its gradient steps. Epsilon-greedy decisions, random actions, reset noise and replay indices come from
 per-agent counter-based streams, so agent k's run does not depend on K.
 
 Bootstrapping uses ``terminated`` only (a truncated transition bootstraps from the final
@@ -117,6 +120,9 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     # heap (glibc) and made RSS grow without bound.
     td_all = torch.zeros(K, n_iter // F + 1, device=device)
     q_all = torch.zeros(K, n_iter // F + 1, device=device)
+    G = cfg.gradient_steps
+    td_g = torch.zeros(G, K, device=device)  # per gradient step of one train
+    q_g = torch.zeros(G, K, device=device)
     train_steps: list[int] = []
     report_every = max(F, 500 // E)
 
@@ -140,8 +146,15 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
 
         if n == F and (i + n) * E > cfg.learning_starts:
             k = len(train_steps)
-            idx = replay.sample(streams.bits("replay", k, (cfg.batch_size,)))
-            impl.update(replay.rows, idx, step=k + 1, td=td_all[:, k], q=q_all[:, k])
+            if G == 1:
+                idx = replay.sample(streams.bits("replay", k, (cfg.batch_size,)))
+                impl.update(replay.rows, idx, step=k + 1, td=td_all[:, k], q=q_all[:, k])
+            else:  # gradient step j of the run: its own minibatch, Adam step j + 1
+                for j in range(k * G, (k + 1) * G):
+                    idx = replay.sample(streams.bits("replay", j, (cfg.batch_size,)))
+                    impl.update(replay.rows, idx, step=j + 1, td=td_g[j - k * G],
+                                q=q_g[j - k * G])
+                td_all[:, k], q_all[:, k] = td_g.mean(0), q_g.mean(0)  # the train's means
             train_steps.append((i + n) * E)
             if (k + 1) % cfg.target_network_frequency == 0:
                 impl.sync_target()

@@ -45,7 +45,8 @@ if EVAL_STREAM in STREAMS.values():  # pragma: no cover - a guard for whoever ad
 #: actions), or (K, n) int64 action indices (more).
 Policy = Callable[[Tensor], Tensor]
 #: One greedy episode per env: (env, start noise (K, n, noise_dim)) -> lengths (K, n), returns
-#: (K, n).
+#: (K, n). The rollouts here also take ``obs_transform=`` (keyword): a map of the raw
+#: observations (K, n, D) to what the policy reads (PPO's normalize_obs, frozen statistics).
 Rollout = Callable[[BatchedEnv, Tensor], tuple[np.ndarray, np.ndarray]]
 
 
@@ -82,11 +83,12 @@ def greedy_policy(net: StackedMLP, *, first: int = 0, step: int = 1) -> Policy:
     return policy
 
 
-def greedy_rollout(policy: Policy, env: BatchedEnv, noise: Tensor
+def greedy_rollout(policy: Policy, env: BatchedEnv, noise: Tensor, *,
+                   obs_transform: Callable[[Tensor], Tensor] | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """One episode in each of ``env``'s K x n envs (env j belongs to agent j // n), started from
     ``noise`` (K, n, noise_dim). Returns unshaped lengths (K, n) int64 and returns (K, n)
-    float64."""
+    float64. ``obs_transform``: what the policy reads of the raw observations (K, n, D)."""
     K, n, q = noise.shape[0], noise.shape[1], noise.shape[2]
     obs = env.reset_states(noise.reshape(K * n, q))
     alive = torch.ones(K * n, dtype=torch.bool, device=env.device)
@@ -94,7 +96,9 @@ def greedy_rollout(policy: Policy, env: BatchedEnv, noise: Tensor
     returns = torch.zeros(K * n, dtype=torch.float64, device=env.device)
     unused = torch.zeros(K * n, q, dtype=torch.float64, device=env.device)  # autoreset noise
     while bool(alive.any()):
-        res = env.step(policy(obs.view(K, n, -1)).reshape(K * n), reset_noise=unused)
+        x = obs.view(K, n, -1)
+        res = env.step(policy(x if obs_transform is None else obs_transform(x)).reshape(K * n),
+                       reset_noise=unused)
         returns += torch.where(alive, res.reward.to(torch.float64), 0.0)
         ended = alive & (res.terminated | res.truncated)
         lengths = torch.where(ended, res.episode_length, lengths)
@@ -111,7 +115,7 @@ def greedy_rollout_of(net: StackedMLP, fused: FusedMLPTrainer | None, *, first: 
     if fused is not None:
         return fused.greedy_rollout
     policy = greedy_policy(net, first=first, step=step)
-    return lambda env, noise: greedy_rollout(policy, env, noise)
+    return lambda env, noise, **kw: greedy_rollout(policy, env, noise, **kw)
 
 
 class PeriodicEvaluator:

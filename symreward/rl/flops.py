@@ -43,10 +43,12 @@ def ppo_flops_per_step(cfg: PPOConfig, *, obs_dim: int = OBS_DIM, n_actions: int
 def dqn_flops_per_step(cfg: DQNConfig, *, obs_dim: int = OBS_DIM, n_actions: int = N_ACTIONS
                        ) -> dict[str, float]:
     """FLOPs per agent env-step of DQN (steady state, after learning starts; ``obs_dim``
-    inputs, ``n_actions`` outputs: CartPole's 4 and 2 by default)."""
+    inputs, ``n_actions`` outputs: CartPole's 4 and 2 by default; ``gradient_steps`` TD
+    updates per train)."""
     q = (obs_dim, *cfg.hidden, n_actions)
     f, b = _fwd_bwd(q)
     rollout = f
-    per_train = cfg.batch_size * (2 * f + b)  # target forward, online forward, backward
+    # per gradient step: target forward, online forward, backward
+    per_train = cfg.gradient_steps * cfg.batch_size * (2 * f + b)
     update = per_train / (cfg.train_frequency * cfg.num_envs)
     return {"rollout": float(rollout), "update": float(update), "total": float(rollout + update)}

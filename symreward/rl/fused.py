@@ -28,6 +28,7 @@ this, and the agreement with the torch implementation).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -95,6 +96,9 @@ class RolloutBuffers:
         # (steps, B) float32 env rewards: a trainer whose env's reward is its own (torch path,
         # EnvSpec.env_rewards) allocates it and the torch rollouts fill it
         self.rewards: torch.Tensor | None = None
+        # (steps, K, E, D) the raw observations acted on, where xs holds normalised ones
+        # (PPO's normalize_obs: the trainer allocates it, the rollouts fill it)
+        self.raw_xs: torch.Tensor | None = None
 
 
 def _env_consts(env: BatchedCartPole) -> Kernels.EnvConsts:
@@ -355,7 +359,8 @@ class FusedMLPTrainer:
             out.actions[sl] = actions
         return cur
 
-    def greedy_rollout(self, env: NativeBatchedEnv, noise: Tensor, *, chunk: int = 50
+    def greedy_rollout(self, env: NativeBatchedEnv, noise: Tensor, *, chunk: int = 50,
+                       obs_transform: Callable[[Tensor], Tensor] | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """One greedy episode in each of ``env``'s K x n envs (env j belongs to agent j // n),
         started from ``noise`` (K, n, N) (N: the env's reset-noise width, 4 for CartPole): the
@@ -365,7 +370,10 @@ class FusedMLPTrainer:
         first episode; what the autoreset starts afterwards is ignored. Returns the unshaped
         lengths (K, n) int64 and returns (K, n) float64 (CartPole: 1 per step, so the return is
         the length; otherwise the sum of the env's rewards). Reads the weights only: training
-        state is untouched."""
+        state is untouched. ``obs_transform``: what the policy reads of the raw observations
+        (K, n, D) (PPO's normalize_obs); then one step per call, transformed in between."""
+        if obs_transform is not None:
+            chunk = 1
         K, n, N = noise.shape[0], noise.shape[1], noise.shape[2]
         B, D, O = K * n, self.net.sizes[0], self.net.sizes[-1]
         obs = env.reset_states(noise.reshape(B, N)).view(K, n, D)
@@ -383,7 +391,8 @@ class FusedMLPTrainer:
         cols = torch.arange(B)
         steps_in = torch.arange(chunk).unsqueeze(1)
         while not bool(ended.all()):
-            obs = self.rollout(env, obs, steps=chunk, u=u, noise=reset, out=buf, rewards=rewards,
+            x = obs if obs_transform is None else obs_transform(obs)
+            obs = self.rollout(env, x, steps=chunk, u=u, noise=reset, out=buf, rewards=rewards,
                                greedy=self.npa == 2 and O > 2, **dqn)
             done = buf.terminated | buf.truncated                       # (chunk, B)
             first = done.to(torch.uint8).argmax(0)                      # first end in the chunk

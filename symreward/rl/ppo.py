@@ -18,6 +18,14 @@ spec (:func:`symreward.envs.spec.spec_of_params`); the fused kernels step CartPo
 MountainCar-v0 and Acrobot-v1 (:func:`symreward.rl.fused.fused_refusal`), other environments
 run on the torch reference path.
 
+``normalize_obs`` / ``normalize_reward`` (the RL Zoo's ``normalize: true``): SB3's VecNormalize
+per agent (:mod:`symreward.rl.normalize`). The networks read, and the update rows hold, the
+observations normalised with the statistics of the step that produced them; the shaping reads the
+raw ones; the rewards GAE sees are the total (env + shaping) rewards divided by the running std
+of their discounted return; the periodic evaluation normalises with the statistics of its moment
+and updates none. The statistics after each update are update metrics (``obs_mean.<variable>``,
+``obs_var.<variable>``, ``return_var``), the final ones ``TrainingResult.normalization``.
+
 This module is the algorithm; how the networks run (the torch reference, the fused C kernels
 around torch's bmm, or on AMX tiles) is one :class:`symreward.rl.ppo_impl.PPOImpl`, chosen once
 by :func:`symreward.rl.ppo_impl.make_ppo_impl`. ``implementation="torch"`` forces the reference
@@ -26,6 +34,7 @@ by :func:`symreward.rl.ppo_impl.make_ppo_impl`. ``implementation="torch"`` force
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Callable, Sequence
 
@@ -40,6 +49,7 @@ from symreward.rl.evaluation import PeriodicEvaluator
 from symreward.rl.fused import check_implementation as _check_implementation
 from symreward.rl.fused import RolloutBuffers, fused_refusal
 from symreward.rl.network import StackedMLP
+from symreward.rl.normalize import normalizer_of
 from symreward.rl.ppo_impl import UPDATE_COLS, make_ppo_impl, ppo_minibatch_grads
 from symreward.rl.ppo_impl import kernel_coef as _kernel_coef  # noqa: F401 (tests use it)
 from symreward.rl.threads import torch_threads
@@ -145,19 +155,34 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
                          obs_dim=D, n_actions=A)
     if spec.env_rewards:  # the env's own rewards (the gymnasium adapter; torch path only)
         buf.rewards = torch.empty(T + 1, K * E, device=device)
-    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval, impl.greedy_rollout,
+    # VecNormalize (normalize_obs / normalize_reward; None: neither): obs stays raw here, the
+    # networks read norm.normalize_obs of it
+    norm = normalizer_of(cfg, K, E, D, device=device)
+    obs_norm = norm if norm is not None and norm.norm_obs else None
+    if obs_norm is not None:
+        buf.raw_xs = torch.empty(T, K, E, D, device=device)
+    greedy = impl.greedy_rollout
+    if obs_norm is not None:  # evaluation reads the training statistics of its moment
+        greedy = functools.partial(greedy, obs_transform=obs_norm.normalize_obs)
+    evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval, greedy,
                                    device=device) if cfg.eval is not None else None)
     noise0 = streams.uniform("init_reset", 0, (E, spec.noise_dim), dtype=torch.float64)
     obs = env.reset_states(noise0.reshape(K * E, spec.noise_dim)).view(K, E, D)
+    if obs_norm is not None:
+        obs_norm.observe(obs)                                       # VecNormalize.reset
     n_mb = cfg.update_epochs * cfg.num_minibatches
     # preallocated (small long-lived allocations between big temporaries fragment the heap)
     vl_all = torch.zeros(K, cfg.num_updates, device=device)
     en_all = torch.zeros(K, cfg.num_updates, device=device)
+    norm_all = (None if norm is None else
+                torch.zeros(K, cfg.num_updates, norm.snapshot().shape[1], dtype=torch.float64,
+                            device=device))
 
     for update in range(1, cfg.num_updates + 1):
         logit_u, noise = _rollout_randomness(streams, update, T, K * E, spec.noise_dim)
-        obs = impl.rollout(env, obs, logit_u=logit_u, noise=noise, out=buf)
-        buf.xs[T] = obs                                             # bootstrap observations
+        obs = impl.rollout(env, obs, logit_u=logit_u, noise=noise, out=buf, norm=obs_norm)
+        # bootstrap observations (normalised with the statistics they were produced with)
+        buf.xs[T] = obs if obs_norm is None else obs_norm.normalize_obs(obs)
         v_all = impl.values(buf.xs.permute(1, 0, 2, 3).reshape(K, (T + 1) * E, D))
         v_all = v_all.view(K, T + 1, E).permute(1, 0, 2)            # (T + 1, K, E)
         values, next_value = v_all[:T], v_all[T]
@@ -170,11 +195,14 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
             rew_b = spec.reward(buf.terminated[:T]).view(T, K, E)
         done_b = (buf.terminated[:T] | buf.truncated[:T]).view(T, K, E)
         tracker.add((update - 1) * N, rew_b, done_b, buf.lengths[:T].view(T, K, E))
-        if shaping.active:
-            rew_b = rew_b + shaping.term(obs_b if shaping.has_potential else None,
+        if shaping.active:  # the shaping reads raw observations, normalised or not
+            raw_b = obs_b if buf.raw_xs is None else buf.raw_xs
+            rew_b = rew_b + shaping.term(raw_b if shaping.has_potential else None,
                                          buf.final_obs[:T].view(T, K, E, D),
                                          buf.terminated[:T].view(T, K, E), agent_dim=1,
                                          gamma=cfg.gamma)
+        if norm is not None and norm.norm_reward:  # the total (env + shaping) reward
+            rew_b = norm.scale_rewards(rew_b, done_b)
         if A == 2:
             d = buf.logits[:T, ..., 1] - buf.logits[:T, ..., 0]
             logp = -F.softplus(d) + act_b * d
@@ -189,6 +217,8 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
             K, cfg.update_epochs * N)
         vl_all[:, update - 1], en_all[:, update - 1] = impl.update(
             data, perm, lr=_learning_rate(cfg, update), first_step=(update - 1) * n_mb + 1)
+        if norm_all is not None:
+            norm_all[:, update - 1] = norm.snapshot()
         if evaluator is not None:
             evaluator.after_update(update * N)
         if progress is not None:
@@ -197,13 +227,19 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     def params_of(k: int) -> dict[str, np.ndarray]:
         return {**net.net_arrays(2 * k, "actor"), **net.net_arrays(2 * k + 1, "critic", out_cols=1)}
 
+    metrics = {"value_loss": vl_all.cpu().numpy().astype(np.float64),
+               "entropy": en_all.cpu().numpy().astype(np.float64)}
+    if norm is not None:  # the statistics after each update; the last are the final ones
+        stats = norm_all.cpu().numpy()
+        metrics.update({name: stats[..., j]
+                        for j, name in enumerate(norm.metric_names(spec.variables))})
     return collect_results(seeds, tracker, total_steps=cfg.num_updates * N, spec=spec,
                            steps=np.arange(1, cfg.num_updates + 1, dtype=np.int64) * N,
-                           metrics={"value_loss": vl_all.cpu().numpy().astype(np.float64),
-                                    "entropy": en_all.cpu().numpy().astype(np.float64)},
+                           metrics=metrics,
                            params_of=params_of if keep_params else None,
                            shaping_stats=shaping.stats(),
-                           eval_curves=None if evaluator is None else evaluator.curves())
+                           eval_curves=None if evaluator is None else evaluator.curves(),
+                           normalization=None if norm is None else norm.state)
 
 
 def _learning_rate(cfg: PPOConfig, update: int) -> float:

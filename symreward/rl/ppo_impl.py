@@ -31,6 +31,7 @@ from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 
 if TYPE_CHECKING:
     from symreward.rl.config import PPOConfig
+    from symreward.rl.normalize import Normalizer
 
 __all__ = ["PPOImpl", "TorchPPO", "FusedPPO", "AmxPPO", "make_ppo_impl", "ppo_minibatch_grads",
            "kernel_coef", "value_loss_scale", "UPDATE_COLS"]
@@ -46,12 +47,17 @@ class PPOImpl(Protocol):
     critic). Every method reads and writes agent k's rows and parameters only."""
 
     def rollout(self, env: BatchedEnv, obs: Tensor, *, logit_u: Tensor, noise: Tensor,
-                out: RolloutBuffers) -> Tensor:
+                out: RolloutBuffers, norm: Normalizer | None = None) -> Tensor:
         """``logit_u.shape[0]`` steps of every agent's envs from obs (K, E, D) (D: the env's
         observation width, 4 for CartPole), acting with action 1 iff logit_u < logit1 - logit0
         with two actions (logit_u (T, K, E)), else the inverse CDF of softmax(logits) at
         sigmoid(logit_u), autoresetting from noise (T, K*E, N) (N: the env's reset-noise width);
-        writes rows 0..T-1 of ``out`` and returns the next observations (K, E, D)."""
+        writes rows 0..T-1 of ``out`` and returns the next observations (K, E, D).
+
+        ``norm`` (observation normalisation): obs and the returned observations are raw; the
+        network acts on ``norm.normalize_obs`` of each, which ``out.xs`` keeps (the raw ones go
+        to ``out.raw_xs``), and every step's observations update ``norm``'s statistics
+        (:mod:`symreward.rl.normalize`)."""
         ...
 
     def values(self, x: Tensor) -> Tensor:
@@ -220,11 +226,14 @@ class TorchPPO:
         return full.view(K, 2, R, self.net.sizes[-1])
 
     def rollout(self, env: BatchedEnv, obs: Tensor, *, logit_u: Tensor, noise: Tensor,
-                out: RolloutBuffers) -> Tensor:
+                out: RolloutBuffers, norm: Normalizer | None = None) -> Tensor:
         K, E = obs.shape[0], obs.shape[1]
         D, A = self.net.sizes[0], self.net.sizes[-1]
         for t in range(logit_u.shape[0]):
             x = obs.view(K, E, D)
+            if norm is not None:
+                out.raw_xs[t] = x
+                x = norm.normalize_obs(x)
             out.xs[t] = x
             o = out.logits[t].copy_(self._both(x)[:, 0])
             if A == 2:
@@ -236,6 +245,8 @@ class TorchPPO:
             out.actions[t] = act
             res = env.step(act.view(K * E), reset_noise=noise[t])
             obs = res.obs
+            if norm is not None:
+                norm.observe(obs.view(K, E, D))
             out.final_obs[t] = res.final_obs
             out.terminated[t] = res.terminated
             out.truncated[t] = res.truncated
@@ -280,9 +291,18 @@ class _FusedRollout:
         return self.fused.greedy_rollout
 
     def rollout(self, env: BatchedEnv, obs: Tensor, *, logit_u: Tensor, noise: Tensor,
-                out: RolloutBuffers) -> Tensor:
-        return self.fused.rollout(env, obs, steps=logit_u.shape[0], u=logit_u, noise=noise,
-                                  out=out)
+                out: RolloutBuffers, norm: Normalizer | None = None) -> Tensor:
+        if norm is None:  # the whole rollout in one C call
+            return self.fused.rollout(env, obs, steps=logit_u.shape[0], u=logit_u, noise=noise,
+                                      out=out)
+        # normalised observations: one C call per step, normalised here in between (the
+        # statistics change every step), with the torch implementation's arithmetic
+        for t in range(logit_u.shape[0]):
+            out.raw_xs[t] = obs
+            obs = self.fused.rollout(env, norm.normalize_obs(obs), steps=1,
+                                     u=logit_u[t:t + 1], noise=noise[t:t + 1], out=out, start=t)
+            norm.observe(obs)
+        return obs
 
     def values(self, x: Tensor) -> Tensor:
         """(a workspace view: the next call with the same shape overwrites it)"""

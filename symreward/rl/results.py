@@ -100,6 +100,10 @@ class TrainingResult:
     measure, threshold: the environment's unshaped performance measure ("length" or "return")
         and success threshold (:class:`symreward.envs.spec.EnvSpec`; CartPole's by default),
         which the convergence metrics compare.
+    normalization: the final VecNormalize statistics (PPO's ``normalize_obs`` /
+        ``normalize_reward``, :meth:`symreward.rl.normalize.Normalizer.state`; None: off). Their
+        course is in ``update_metrics`` too (``obs_mean.<variable>``, ``obs_var.<variable>``,
+        ``return_var``: after each update), which the store keeps.
     """
 
     seed: int
@@ -116,6 +120,7 @@ class TrainingResult:
     eval_curve: EvalCurve | None = None
     measure: str = "length"
     threshold: float = SOLVED_LENGTH
+    normalization: dict[str, Any] | None = None
 
     @property
     def episode_measures(self) -> np.ndarray:
@@ -198,7 +203,9 @@ def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_step
                     params_of: Callable[[int], dict[str, np.ndarray]] | None = None,
                     shaping_stats: tuple[np.ndarray, np.ndarray] | None = None,
                     eval_curves: Sequence[EvalCurve] | None = None,
-                    spec: Any = None) -> list[TrainingResult]:
+                    spec: Any = None,
+                    normalization: Callable[[int], dict[str, Any]] | None = None
+                    ) -> list[TrainingResult]:
     """One :class:`TrainingResult` per agent from a finished population run.
 
     steps (n_updates,) int64: env step of each update; metrics: name -> (K, n_updates) float64;
@@ -206,7 +213,8 @@ def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_step
     standard deviation of each agent's shaping term (None: not recorded); eval_curves: one
     :class:`EvalCurve` per agent (None: no periodic evaluation); spec: the environment's
     :class:`symreward.envs.spec.EnvSpec` (None: CartPole), whose measure and threshold the
-    convergence metrics use.
+    convergence metrics use; normalization(k): agent k's final VecNormalize statistics (None:
+    no normalisation).
     """
     measure = "length" if spec is None else spec.measure
     threshold = SOLVED_LENGTH if spec is None else float(spec.threshold)
@@ -224,5 +232,6 @@ def collect_results(seeds: Sequence[int], tracker: EpisodeTracker, *, total_step
             shaping_mean=None if shaping_stats is None else float(shaping_stats[0][k]),
             shaping_std=None if shaping_stats is None else float(shaping_stats[1][k]),
             eval_curve=None if eval_curves is None else eval_curves[k],
-            measure=measure, threshold=threshold))
+            measure=measure, threshold=threshold,
+            normalization=None if normalization is None else normalization(k)))
     return results
