@@ -40,8 +40,74 @@ PAIRED_KEY = "paired_by_seed"
 
 def experiment_of(label: str) -> str:
     """The experiment of a group label or family: its first ``/``- or ``-``-separated part
-    (``C/HighGravity/none`` -> ``C``, ``A2-1`` -> ``A2``)."""
+    (``C/HighGravity/none`` -> ``C``, ``A2-1`` -> ``A2``); a family of groups that share their
+    seeds (:data:`SEED_FAMILY`) is its own experiment."""
+    if label.startswith(SEED_FAMILY):
+        return label
     return re.split(r"[/-]", label, maxsplit=1)[0] or label
+
+
+#: The name prefix of a family formed by shared seeds rather than by labels
+#: (:func:`seed_families`): ``"same seeds: none, abs_theta, mine"``.
+SEED_FAMILY = "same seeds: "
+
+
+def seed_families(
+    families: Mapping[str, Sequence[str]], seeds: Mapping[str, Sequence[int]],
+    env_of: Mapping[str, str] | None = None,
+) -> tuple[dict[str, list[str]], dict[str, set[frozenset[str]]], list[str]]:
+    """Label families (``families``: name -> groups, already split by environment) plus one
+    family per set of groups that share exactly their seeds, whatever their labels, where at
+    least one of them is alone in its label family (``none``, ``abs_theta`` and ``mine``
+    trained on the same seeds are compared as ``cmp/none``, ``cmp/abs_theta`` and
+    ``cmp/mine`` are). Groups of different environments (``env_of``) never share a family.
+
+    Returns:
+        The families; per seed family, the pairs (frozensets of two labels) it holds that
+        their label family compares already (skip them there); and the groups alone in their label family
+        that no other group shares the seeds of (compared with nothing: say why).
+    """
+    out = {name: list(members) for name, members in families.items()}
+    members = [g for group_list in families.values() for g in group_list]
+    alone = {group_list[0] for group_list in families.values() if len(group_list) == 1}
+
+    def key(g: str) -> tuple[str | None, frozenset[int]]:
+        return ((env_of or {}).get(g), frozenset(int(x) for x in seeds.get(g, ())))
+
+    buckets: dict[tuple[str | None, frozenset[int]], list[str]] = {}
+    for g in members:
+        if key(g)[1]:
+            buckets.setdefault(key(g), []).append(g)
+    skip: dict[str, set[frozenset[str]]] = {}
+    unmatched = []
+    for bucket in buckets.values():
+        if not alone.intersection(bucket):
+            continue
+        if len(bucket) < 2:
+            unmatched.append(bucket[0])
+            continue
+        name = SEED_FAMILY + ", ".join(bucket)
+        out[name] = list(bucket)
+        skip[name] = {frozenset((a, b)) for i, a in enumerate(bucket) for b in bucket[i + 1:]
+                      if a not in alone and b not in alone}
+    unmatched += [g for g in members if g in alone and not key(g)[1]]
+    return out, skip, [g for g in members if g in unmatched]
+
+
+def unmatched_note(section: str, unmatched: Sequence[str], seeds: Mapping[str, Sequence[int]],
+                   ) -> str | None:
+    """The warning for groups compared with no other (:func:`seed_families`), saying why and
+    how to get a comparison; None where there are none."""
+    if not unmatched:
+        return None
+    names = ", ".join(repr(g) for g in unmatched)
+    return (f"{section}: {'group' if len(unmatched) == 1 else 'groups'} {names} "
+            f"{'is' if len(unmatched) == 1 else 'are'} compared with no other group: groups are "
+            "compared within a family (labels that agree up to the last '/' or '-', e.g. "
+            "'cmp/none' and 'cmp/mine') or, alone in theirs, with the groups trained on exactly "
+            "the same seeds, and none shares "
+            f"{'its' if len(unmatched) == 1 else 'their'} family or seeds; label them "
+            "F/<name> or train them on the same seeds to compare them")
 
 
 def holm_family_name(scope: str, family: str) -> str | None:

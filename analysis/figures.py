@@ -114,7 +114,7 @@ def fitness_by_generation(
     plt = _pyplot()
     gens = sorted(set(clean) | set(penalised))
     panels = [(clean, "trees without a domain penalty"),
-              (penalised, "domain-penalised trees (symmetric-log axis)")]
+              (penalised, "domain-penalised trees")]
     panels = [(d, name) for d, name in panels if any(len(v) for v in d.values())]
     fig, axes = plt.subplots(len(panels), 1, figsize=(min(16.0, max(7.0, 0.45 * len(gens) + 3)),
                                                       3.6 * len(panels)), sharex=True,
@@ -123,7 +123,8 @@ def fitness_by_generation(
         data = [np.asarray(part.get(g, ()), dtype=float) for g in gens]
         n = sum(v.size for v in data)
         boxed, single = _draw_boxes(ax, data, gens)
-        _symlog_if_outlying(ax, np.concatenate(data))
+        if _symlog_if_outlying(ax, np.concatenate(data)):
+            name += " (symmetric-log axis)"
         ax.set_ylabel("fitness")
         ax.set_title(f"{title}: {name}, {n} in all" if title else f"{name}, {n} in all",
                      fontsize="medium")
@@ -135,16 +136,69 @@ def fitness_by_generation(
     return _save(fig, path)
 
 
-def _symlog_if_outlying(ax: Any, values: np.ndarray) -> None:
+def _symlog_if_outlying(ax: Any, values: np.ndarray) -> bool:
     """Symmetric-log y axis when outliers (protected operators give fitness like -1e7 beside
-    values near 100) span far more than the bulk of the data; linear near the bulk."""
+    values near 100) span far more than the bulk of the data; linear near the bulk. Returns
+    whether it did."""
     v = values[np.isfinite(values)]
     if v.size < 2:
-        return
+        return False
     q1, q3 = np.percentile(v, [25, 75])
     bulk = max(q3 - q1, 1e-12)
     if np.ptp(v) > 50 * bulk:
         ax.set_yscale("symlog", linthresh=max(abs(q1), abs(q3), 1.0))
+        _enough_ticks(ax)
+        return True
+    return False
+
+
+def _enough_ticks(ax: Any, least: int = 3) -> None:
+    """Where a symmetric-log y axis labels fewer than ``least`` ticks in view (its decades fall
+    outside a range of about one decade: a single label), tick it at round values instead
+    (1 to 9 times a power of ten, and 0), labelled in full."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter
+
+    low, high = ax.get_ylim()
+    if sum(1 for t in ax.get_yticks() if low <= t <= high) >= least:
+        return
+    ticks = _round_ticks(low, high)
+    if len(ticks) < 2:
+        return
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _pos: _tick_text(value)))
+    ax.set_ylim(low, high)
+
+
+def _round_ticks(low: float, high: float, most: int = 6) -> list[float]:
+    """Values 1 .. 9 x 10**k (either sign) and 0 within [low, high], thinned evenly to at
+    most ``most`` (the ends kept)."""
+    out: set[float] = {0.0} if low <= 0.0 <= high else set()
+    for sign in (-1.0, 1.0):
+        a, b = ((max(0.0, -high), -low) if sign < 0 else (max(0.0, low), high))
+        if b <= 0:
+            continue
+        start = max(a, b / 100.0)  # round values within two decades of the end
+        for k in range(int(np.floor(np.log10(start))), int(np.ceil(np.log10(b))) + 1):
+            for m in range(1, 10):
+                if a <= m * 10.0 ** k <= b:
+                    out.add(sign * m * 10.0 ** k)
+    ticks = sorted(out)
+    if len(ticks) > most:
+        keep = np.unique(np.round(np.linspace(0, len(ticks) - 1, most)).astype(int))
+        ticks = [ticks[i] for i in keep]
+    return ticks
+
+
+def _tick_text(value: float) -> str:
+    """A tick label: ``0``, ``-9000``, ``-2x10^4`` (mathtext) beyond four digits."""
+    if value == 0:
+        return "0"
+    if abs(value) < 1e4:
+        return f"${value:g}$"  # mathtext: the same minus sign as the powers of ten
+    exponent = int(np.floor(np.log10(abs(value)) + 1e-9))
+    mantissa = value / 10.0 ** exponent
+    head = {1.0: "", -1.0: "-"}.get(round(mantissa, 6), f"{mantissa:.2g}\\times")
+    return f"${head}10^{{{exponent}}}$"
 
 
 def learning_curves(
@@ -387,4 +441,31 @@ def draw_tree(tree: Any, path: str | Path, *, title: str = "") -> Path:
     ax.set_title(title, fontsize="small")
     ax.set_axis_off()
     ax.margins(0.08)
+    return _save(fig, path)
+
+
+def pareto_fronts(runs: Mapping[int, Sequence[tuple[int, float]]], path: str | Path, *,
+                  title: str = "") -> Path:
+    """Each run's size / fitness Pareto front as a step line (size on x, the best fitness of
+    any tree at most that large on y; a symmetric-log y axis where penalised trees lie far
+    below the rest).
+
+    Args:
+        runs: run id -> its front's (size, fitness) points, sizes increasing.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    values = []
+    for run_id, points in runs.items():
+        sizes = [p[0] for p in points]
+        fits = [p[1] for p in points]
+        values += fits
+        ax.step(sizes, fits, where="post", marker="o", markersize=4, label=f"run {run_id}")
+    _symlog_if_outlying(ax, np.asarray(values, dtype=float))
+    ax.set_xlabel("tree size (nodes)")
+    ax.set_ylabel("best fitness at most this size")
+    ax.set_title(title, fontsize="medium")
+    ax.grid(alpha=0.3)
+    if 1 < len(runs) <= 12:
+        ax.legend(fontsize="x-small")
     return _save(fig, path)

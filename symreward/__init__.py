@@ -2,8 +2,8 @@
 
 Importing the package registers the batched CartPole and its variants with gymnasium
 (``symreward/CartPole-v1``, ``symreward/CartPole-<Variant>-v1``). The Python API
-(:mod:`symreward.api`: ``evolve``, ``train``, ``open_store``, ``analyze``) loads on first use, so
-this import stays light.
+(:mod:`symreward.api`: ``evolve``, ``train``, ``open_store``, ``analyze``) and
+:class:`symreward.Expression` load on first use, so this import stays light.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from symreward.envs.registration import register_gymnasium_envs as _register_gym
 
 _register_gymnasium_envs()
 
-__all__ = ["__version__", "analyze", "evolve", "open_store", "train"]
+__all__ = ["__version__", "Expression", "analyze", "evolve", "open_store", "train"]
 
 _API = {"analyze", "evolve", "open_store", "train"}
 
@@ -26,4 +26,8 @@ def __getattr__(name: str) -> Any:
         from symreward import api
 
         return getattr(api, name)
+    if name == "Expression":  # symreward.expr.expression: one shaping function as an object
+        from symreward.expr.expression import Expression
+
+        return Expression
     raise AttributeError(f"module 'symreward' has no attribute {name!r}")

@@ -163,7 +163,10 @@ def test_primitive_sets() -> None:
     assert gp_pset("signed") is default_pset()
     thesis = gp_pset("thesis")
     assert pset_primitives(thesis) == ("add", "sub", "mul", "adiv", "pow", "neg", "abs")
-    assert pset_primitives(reading_pset()) == PRIMITIVE_SETS["signed"] + ("adiv",)
+    # the reading set holds the whole language: both divisions and the extended functions
+    from symreward.expr.primitives import EXTENDED
+
+    assert pset_primitives(reading_pset()) == PRIMITIVE_SETS["signed"] + ("adiv",) + EXTENDED
     assert pset_primitives(default_pset()) == PRIMITIVE_SETS["signed"]  # not changed by the copy
     assert pset_primitives(make_pset(with_action=True, division="thesis"))[3] == "adiv"
     with pytest.raises(ValueError, match="unknown division"):

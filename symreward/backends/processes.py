@@ -11,9 +11,11 @@ On Linux the workers die with the driver, even one killed with SIGKILL
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -22,7 +24,7 @@ from symreward.backends.errors import BackendError
 from symreward.backends.payload import EvalResult, assemble, batch_tasks, decode_results
 from symreward.backends.worker import init_worker, ping, train_batch
 
-__all__ = ["ProcessEvaluator", "shutdown_pool"]
+__all__ = ["ProcessEvaluator", "shutdown_pool", "spawnable_main"]
 
 
 
@@ -39,6 +41,25 @@ def shutdown_pool(pool: ProcessPoolExecutor, *, terminate: bool) -> None:
         proc.terminate()
     for proc in procs:
         proc.join(timeout=5)
+
+@contextlib.contextmanager
+def spawnable_main() -> Iterator[None]:
+    """While workers are started: a ``__main__`` whose ``__file__`` is no real file (a script
+    read from stdin, ``python - <<EOF``: ``'<stdin>'``) is not re-imported by spawn's workers,
+    which would fail with ``FileNotFoundError`` (the workers need only symreward's own
+    functions). A real script, ``python -c``, ``python -m`` and notebooks are left as they are."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if (main is None or not isinstance(path, str) or getattr(main, "__spec__", None) is not None
+            or os.path.isfile(path)):
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
 
 class ProcessEvaluator:
     """An :class:`~symreward.search.evaluation.Evaluator` over ``workers`` local processes.
@@ -90,7 +111,9 @@ class ProcessEvaluator:
         )
         try:
             # a spawn pool starts a process per submit while none is idle: one ping each
-            for fut in [self._pool.submit(ping) for _ in range(self.workers)]:
+            with spawnable_main():
+                pings = [self._pool.submit(ping) for _ in range(self.workers)]
+            for fut in pings:
                 fut.result()
         except BrokenProcessPool:
             self._discard(terminate=False)
@@ -111,10 +134,11 @@ class ProcessEvaluator:
             self.start()
             assert self._pool is not None
             try:
-                futures: dict[Future[str], int] = {
-                    self._pool.submit(self.task, payloads[b]): b
-                    for b in range(len(batches)) if b not in done
-                }
+                with spawnable_main():  # a submit may start a worker
+                    futures: dict[Future[str], int] = {
+                        self._pool.submit(self.task, payloads[b]): b
+                        for b in range(len(batches)) if b not in done
+                    }
                 for fut in as_completed(futures):
                     done[futures[fut]] = decode_results(fut.result())
             except BrokenProcessPool:

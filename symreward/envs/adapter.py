@@ -38,6 +38,7 @@ dependencies are missing (gymnasium's ``DependencyNotInstalled``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import functools
@@ -45,7 +46,8 @@ import keyword
 import math
 import re
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +128,37 @@ def _registry_spec(gym_id: str) -> Any:
                      "with gymnasium")
 
 
+class GymnasiumWarning(UserWarning):
+    """A warning gymnasium gave while an environment was made (e.g. "The environment
+    CartPole-v0 is out of date"), as plain text: shown once per process."""
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_SHOWN: set[str] = set()
+
+
+@contextlib.contextmanager
+def _gym_warnings_once() -> Iterator[None]:
+    """Around ``gymnasium.make`` / ``make_vec``: gymnasium's own warnings (colored with ANSI
+    codes, repeated each time an env is made: once while the spec is probed, again for
+    training) are shown once per process as plain :class:`GymnasiumWarning` text; any other
+    warning passes on as it came."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        text = str(w.message)
+        if "gymnasium" not in str(w.filename) and not _ANSI.search(text):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            continue
+        plain = _ANSI.sub("", text).strip()
+        plain = re.sub(r"^(WARN|ERROR):\s*", "", plain)
+        if plain in _SHOWN:
+            continue
+        _SHOWN.add(plain)
+        warnings.warn(f"gymnasium: {plain}", GymnasiumWarning, stacklevel=3)
+
+
 def _make_kwargs(entry: Any) -> dict[str, Any]:
     return {} if entry.max_episode_steps is not None else {
         "max_episode_steps": DEFAULT_EPISODE_LIMIT}
@@ -136,7 +169,8 @@ def _make_one(gym_id: str) -> Any:
     gym = _gymnasium()
     entry = _registry_spec(gym_id)
     try:
-        return gym.make(gym_id, **_make_kwargs(entry))
+        with _gym_warnings_once():
+            return gym.make(gym_id, **_make_kwargs(entry))
     except gym.error.DependencyNotInstalled as exc:
         raise ValueError(f"environment {gym_id!r} needs a package that is not installed: "
                          f"{_first_line(exc)}") from None
@@ -334,9 +368,11 @@ class BatchedGymEnv:
         self.OBS_DIM: int = spec.obs_dim
         self.NUM_ACTIONS: int = spec.num_actions
         self.max_episode_steps: int = spec.episode_limit
-        self.vec = gym.make_vec(self.gym_id, num_envs=self.num_envs, vectorization_mode="sync",
-                                vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
-                                **_make_kwargs(_registry_spec(self.gym_id)))
+        with _gym_warnings_once():
+            self.vec = gym.make_vec(self.gym_id, num_envs=self.num_envs,
+                                    vectorization_mode="sync",
+                                    vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
+                                    **_make_kwargs(_registry_spec(self.gym_id)))
         self._start = int(self.vec.single_action_space.start)
         self._generator = torch.Generator()
         if seed is None:

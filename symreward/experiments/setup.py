@@ -133,13 +133,17 @@ def search(exp: Experiment, ctx: ExperimentContext, kind: str | SearchStage, gro
         r.kind == kind and r.group_label == group for r in Store.inspect(ctx.db)
     )
     ctx.echo(f"[{exp.name}] {kind} {group}" + (f" ({label})" if label else "") +
-             f": {cfg.runs} run(s) x {cfg.search.population} x {cfg.search.generations} "
+             f": {cfg.runs} run{'s' if cfg.runs != 1 else ''} x {cfg.search.population} x {cfg.search.generations} "
              f"evaluations, {seed_range(list(range(cfg.seed_base, cfg.seed_base + cfg.runs)))},"
              f" reuse {cfg.search.reuse}" + (" (resuming)" if started else ""))
     evaluator = _evaluator(ctx, cfg)
+    from symreward.tracking import search_tracking
+
     try:
-        result = run_study(cfg, ctx.db, kind=kind, evaluator=evaluator, resume=started,
-                           on_generation=lambda rep: _echo_generation(ctx, group, rep))
+        with search_tracking(cfg, kind=kind,
+                             forward=lambda rep: _echo_generation(ctx, group, rep)) as echo:
+            result = run_study(cfg, ctx.db, kind=kind, evaluator=evaluator, resume=started,
+                               on_generation=echo)
     except StoreError as exc:
         raise ExperimentError(str(exc)) from None
     finally:

@@ -60,6 +60,34 @@ def k_abs(a: torch.Tensor) -> torch.Tensor:
     return a.abs()
 
 
+def k_sin(a: torch.Tensor) -> torch.Tensor:
+    return torch.sin(a)
+
+
+def k_cos(a: torch.Tensor) -> torch.Tensor:
+    return torch.cos(a)
+
+
+def k_tanh(a: torch.Tensor) -> torch.Tensor:
+    return torch.tanh(a)
+
+
+def k_exp(a: torch.Tensor) -> torch.Tensor:
+    return torch.exp(a.clamp(max=LOG_MAX_ABS)).clamp_(-MAX_ABS, MAX_ABS)
+
+
+def k_log(a: torch.Tensor) -> torch.Tensor:
+    return torch.log(a.abs().clamp(min=EPS))
+
+
+def k_min(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.minimum(a, b)
+
+
+def k_max(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.maximum(a, b)
+
+
 KERNELS: Mapping[str, Callable[..., torch.Tensor]] = MappingProxyType({
     "add": k_add,
     "sub": k_sub,
@@ -69,4 +97,11 @@ KERNELS: Mapping[str, Callable[..., torch.Tensor]] = MappingProxyType({
     "neg": k_neg,
     "abs": k_abs,
     "adiv": k_adiv,
+    "sin": k_sin,
+    "cos": k_cos,
+    "exp": k_exp,
+    "log": k_log,
+    "tanh": k_tanh,
+    "min": k_min,
+    "max": k_max,
 })

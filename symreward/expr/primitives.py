@@ -18,6 +18,15 @@ clipped to ``[-MAX_ABS, MAX_ABS]``. On sanitised inputs ``a``, ``b``:
   ``0 ** b`` with ``b < 0`` gives ``MAX_ABS``. Overflow is detected in log space
   (``b * log|a| > log MAX_ABS``) and saturates at ``+-MAX_ABS``, so no intermediate overflows.
 
+The extended language (``search.primitives`` offers them to the GP; the default set is the
+thesis's, above), all finite for every input too:
+
+- ``sin(a)``, ``cos(a)``, ``tanh(a)``: the usual functions (bounded by 1).
+- ``exp(a) = exp(min(a, LOG_MAX_ABS))``: saturates at ``MAX_ABS`` instead of overflowing.
+- ``log(a) = log(max(|a|, EPS))``: the log of the magnitude (the usual protected log of GP),
+  floored at ``log(EPS)`` near 0, so ``log(0) = log(-0) = log(EPS)`` and ``log(-e) = 1``.
+- ``min(a, b)``, ``max(a, b)``.
+
 ``clip`` is ``clip(., -MAX_ABS, MAX_ABS)``. The same definitions are implemented for numpy here and
 for torch in :mod:`symreward.expr._torch_ops`; the two are tested against each other.
 """
@@ -83,6 +92,34 @@ def k_abs(a: np.ndarray) -> np.ndarray:
     return np.abs(a)
 
 
+def k_sin(a: np.ndarray) -> np.ndarray:
+    return np.sin(a)
+
+
+def k_cos(a: np.ndarray) -> np.ndarray:
+    return np.cos(a)
+
+
+def k_tanh(a: np.ndarray) -> np.ndarray:
+    return np.tanh(a)
+
+
+def k_exp(a: np.ndarray) -> np.ndarray:
+    return np.clip(np.exp(np.minimum(a, LOG_MAX_ABS)), -MAX_ABS, MAX_ABS)
+
+
+def k_log(a: np.ndarray) -> np.ndarray:
+    return np.log(np.maximum(np.abs(a), EPS))
+
+
+def k_min(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.minimum(a, b)
+
+
+def k_max(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.maximum(a, b)
+
+
 # Public protected operators (any input). These are the callables registered in the pset.
 def add(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
     """Protected addition (see module docstring). Elementwise, broadcasting; float64 out."""
@@ -124,6 +161,41 @@ def abs(a: np.ndarray | float) -> np.ndarray:  # noqa: A001 - DEAP name
     return k_abs(sanitize(a))
 
 
+def sin(a: np.ndarray | float) -> np.ndarray:
+    """Sine of the sanitised input (see module docstring)."""
+    return k_sin(sanitize(a))
+
+
+def cos(a: np.ndarray | float) -> np.ndarray:
+    """Cosine of the sanitised input (see module docstring)."""
+    return k_cos(sanitize(a))
+
+
+def tanh(a: np.ndarray | float) -> np.ndarray:
+    """Hyperbolic tangent of the sanitised input (see module docstring)."""
+    return k_tanh(sanitize(a))
+
+
+def exp(a: np.ndarray | float) -> np.ndarray:
+    """Protected exponential ``exp(min(a, log MAX_ABS))`` (see module docstring)."""
+    return k_exp(sanitize(a))
+
+
+def log(a: np.ndarray | float) -> np.ndarray:
+    """Protected logarithm ``log(max(|a|, EPS))`` (see module docstring)."""
+    return k_log(sanitize(a))
+
+
+def min(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:  # noqa: A001 - DEAP name
+    """Elementwise minimum of the sanitised inputs (see module docstring)."""
+    return k_min(sanitize(a), sanitize(b))
+
+
+def max(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:  # noqa: A001 - DEAP name
+    """Elementwise maximum of the sanitised inputs (see module docstring)."""
+    return k_max(sanitize(a), sanitize(b))
+
+
 #: name -> (arity, public protected function, kernel on sanitised inputs): the whole expression
 #: language, which every evaluator and printer knows; a primitive set (:mod:`.pset`) offers a
 #: subset.
@@ -136,4 +208,15 @@ PRIMITIVES: Mapping[str, tuple[int, Callable[..., np.ndarray], Callable[..., np.
     "neg": (1, neg, k_neg),
     "abs": (1, abs, k_abs),
     "adiv": (2, adiv, k_adiv),
+    # the extended language (search.primitives); the GP's default set is the thesis's above
+    "sin": (1, sin, k_sin),
+    "cos": (1, cos, k_cos),
+    "exp": (1, exp, k_exp),
+    "log": (1, log, k_log),
+    "tanh": (1, tanh, k_tanh),
+    "min": (2, min, k_min),
+    "max": (2, max, k_max),
 })
+
+#: The primitives beyond the thesis's set, in registration order.
+EXTENDED: tuple[str, ...] = ("sin", "cos", "exp", "log", "tanh", "min", "max")

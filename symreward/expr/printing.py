@@ -57,7 +57,8 @@ def _infix_op(name: str, ch: list[tuple[str, int, bool]]) -> tuple[str, int, boo
         # parentheses keep neg(2) apart from the constant -2, and avoid "--"
         inner = f"({text})" if is_const or prec < _UNARY or text.startswith("-") else text
         return f"-{inner}", _UNARY, False
-    return f"abs({ch[0][0]})", _ATOM, False
+    # abs and the extended language's functions: a call, as the parser reads it
+    return f"{name}({', '.join(c[0] for c in ch)})", _ATOM, False
 
 
 def to_infix(tree: Sequence[object]) -> str:
@@ -109,6 +110,10 @@ def _latex_op(name: str, ch: list[tuple[str, int]]) -> tuple[str, int]:
         return f"{{{wrap(ch[0], _ATOM)}}}^{{{ch[1][0]}}}", _POW
     if name == "neg":
         return f"-{wrap(ch[0], _POW)}", _UNARY
+    if name == "log":  # the protected log is the log of the magnitude
+        return f"\\log\\left|{ch[0][0]}\\right|", _ATOM
+    if name in ("sin", "cos", "tanh", "exp", "min", "max"):
+        return f"\\{name}\\left({', '.join(c[0] for c in ch)}\\right)", _ATOM
     return f"\\left|{ch[0][0]}\\right|", _ATOM
 
 

@@ -47,6 +47,9 @@ DEFAULT_SCALE: float = 2.0
 SMALL_DECADES: float = -6.0
 RTOL: float = 1e-6
 ATOL: float = 1e-9
+#: Significant digits of the constants of a simplified form (sympy's arithmetic leaves float
+#: noise such as 0.52 - 0.5 = 0.020000000000000018); the stored trees keep their constants.
+SHOWN_DIGITS: int = 12
 #: name of the sympy symbol standing for adiv's EPS (sympy prints it as \\varepsilon)
 EPS_SYMBOL: str = "varepsilon"
 
@@ -82,7 +85,8 @@ class SimplifiedExpr:
 
 def to_sympy(tree: Sequence[object], *, evaluate: bool = False) -> "sympy.Expr":
     """The tree as a sympy expression (variables are real symbols; div -> a/b, pow -> a**b,
-    adiv -> a/(|b| + eps), eps being :func:`eps_symbol`).
+    adiv -> a/(|b| + eps), eps being :func:`eps_symbol`; sin, cos, tanh, exp, min and max as
+    sympy's; log(a) -> log(|a|)).
 
     With ``evaluate=False`` (default) the expression mirrors the tree node for node and nothing
     is computed, so any tree converts instantly. ``evaluate=True`` lets sympy canonicalise while
@@ -113,9 +117,20 @@ def to_sympy(tree: Sequence[object], *, evaluate: bool = False) -> "sympy.Expr":
             return sympy.Pow(ch[0], ch[1], evaluate=ev)
         if name == "neg":
             return sympy.Mul(sympy.Integer(-1), ch[0], evaluate=ev)
+        if name in _SYMPY_UNARY:
+            return getattr(sympy, _SYMPY_UNARY[name])(ch[0], evaluate=ev)
+        if name == "log":  # the protected log: of the magnitude (its floor at EPS aside)
+            return sympy.log(sympy.Abs(ch[0], evaluate=ev), evaluate=ev)
+        if name in ("min", "max"):
+            return (sympy.Min if name == "min" else sympy.Max)(ch[0], ch[1], evaluate=ev)
         return sympy.Abs(ch[0], evaluate=ev)
 
     return fold(tree, leaf, op)
+
+
+#: The extended language's functions that map one to one onto sympy's (exp: up to its
+#: saturation at MAX_ABS, which the probe check of a simplification sees).
+_SYMPY_UNARY = MappingProxyType({"sin": "sin", "cos": "cos", "tanh": "tanh", "exp": "exp"})
 
 
 class _Unsupported(Exception):
@@ -144,6 +159,8 @@ def sympy_to_prefix(expr: "sympy.Basic", variables: Sequence[str]) -> str:
     def num(value: float | int) -> str:
         if not np.isfinite(value) or abs(value) > MAX_ABS:
             raise _Unsupported(f"constant {value!r}")
+        if isinstance(value, float):  # sympy's float noise (0.020000000000000018) is not shown
+            value = float(f"{value:.{SHOWN_DIGITS}g}")
         return format_number(value)
 
     def product(items: list[str]) -> str:
@@ -213,6 +230,23 @@ def sympy_to_prefix(expr: "sympy.Basic", variables: Sequence[str]) -> str:
             return f"pow({conv(base)}, {conv(exp)})"
         if isinstance(e, sympy.Abs):
             return f"abs({conv(e.args[0])})"
+        for ours, theirs in _SYMPY_UNARY.items():
+            if isinstance(e, getattr(sympy, theirs)):
+                return f"{ours}({conv(e.args[0])})"
+        if isinstance(e, sympy.log) and len(e.args) == 1:
+            arg = e.args[0]
+            if isinstance(arg, sympy.Abs):  # log|a| is ours exactly (its floor aside)
+                return f"log({conv(arg.args[0])})"
+            if arg.is_nonnegative:  # log a = log|a| where a >= 0 (0: both at the floor)
+                return f"log({conv(arg)})"
+            raise _Unsupported("log of a value that may be negative")
+        if isinstance(e, (sympy.Min, sympy.Max)):
+            name = "min" if isinstance(e, sympy.Min) else "max"
+            items = [conv(a) for a in e.args]
+            out = items[0]
+            for it in items[1:]:
+                out = f"{name}({out}, {it})"
+            return out
         raise _Unsupported(type(e).__name__)
 
     return conv(expr)
