@@ -123,10 +123,15 @@ def _as_nobody(*args: str) -> subprocess.Popen:
                             env={"PATH": "/usr/bin:/bin"})
 
 
+#: The loader is under attack here, not the kernels: an -O0 build takes a second, not ~10.
+FAST_BUILD = (os.environ.get("SYMREWARD_NATIVE_CFLAGS", "") + " -O0").strip()
+
+
 def _load(env: dict[str, str], *, drop: tuple[str, ...] = ()) -> dict:
-    """Load the kernels in a fresh interpreter: our environment less ``drop``, with ``env``
-    laid over it."""
-    env = {**{k: v for k, v in os.environ.items() if k not in drop}, **env}
+    """Load the kernels (an -O0 build: :data:`FAST_BUILD`) in a fresh interpreter: our
+    environment less ``drop``, with ``env`` laid over it."""
+    env = {**{k: v for k, v in os.environ.items() if k not in drop},
+           "SYMREWARD_NATIVE_CFLAGS": FAST_BUILD, **env}
     env.pop("SYMREWARD_NATIVE", None)
     proc = subprocess.run([sys.executable, "-c", LOADER], capture_output=True, text=True,
                           env=env, timeout=600)
@@ -174,7 +179,7 @@ def test_a_planted_link_to_a_folder_of_roots_is_never_followed(arena) -> None:
     (victim / "native").mkdir(parents=True)
     victim.chmod(0o700)
     (victim / "native").chmod(0o700)
-    name = f"kernels-{build._cache_key(CC, build.extra_flags())}.so"
+    name = f"kernels-{build._cache_key(CC, tuple(FAST_BUILD.split()))}.so"  # what _load builds
     lib = victim / "native" / name
     shutil.copyfile(_compile_trojan(arena, shared=True), lib)
     lib.chmod(0o700)

@@ -81,10 +81,16 @@ def _lib_name(reference: Path) -> str:
     return lib.name
 
 
+#: These tests are about which library the loader trusts, not about the kernels' speed: an -O0
+#: build (a second, against ~10 s at -O3; a cache key of its own) keeps each load short.
+FAST_BUILD = (os.environ.get("SYMREWARD_NATIVE_CFLAGS", "") + " -O0").strip()
+
+
 def _env(tmp: Path, **overrides: os.PathLike | str | None) -> dict[str, str]:
-    """The environment of a load: TMPDIR inside the test, plus the given overrides (None
-    removes a variable)."""
-    env = {**os.environ, "TMPDIR": str(tmp), "PLANT_MARKER": str(tmp / "MARKER")}
+    """The environment of a load: TMPDIR inside the test, an -O0 build (:data:`FAST_BUILD`),
+    plus the given overrides (None removes a variable)."""
+    env = {**os.environ, "TMPDIR": str(tmp), "PLANT_MARKER": str(tmp / "MARKER"),
+           "SYMREWARD_NATIVE_CFLAGS": FAST_BUILD}
     for name, value in overrides.items():
         if value is None:
             env.pop(name, None)
