@@ -30,7 +30,7 @@ from pandas.api.types import infer_dtype
 
 from symreward.analysis.envs import spec_named, spec_of_config
 from symreward.analysis.errors import AnalysisError
-from symreward.store import BASELINE, RESCORE
+from symreward.store import BASELINE, RESCORE, is_foreign
 from symreward.store import OPERATORS as STORE_OPERATORS
 
 APP = "symreward"
@@ -187,19 +187,11 @@ def open_store(path: str | Path, *, check_integrity: bool = True) -> Store:
         conn.close()
 
 
-_MAGIC = b"SQLite format 3\x00"
-
-
 def _refuse_foreign(path: Path) -> None:
-    """Refuse a non-empty file that does not start with SQLite's header (SQLite itself reads a
-    file shorter than its header as an empty database); an empty file is refused later, as a
-    store without tables. A file that cannot be read is left to SQLite to report."""
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(len(_MAGIC))
-    except OSError:
-        return
-    if head and head != _MAGIC:
+    """Refuse a non-empty file that does not start with SQLite's header
+    (:func:`symreward.store.is_foreign`); an empty file is refused later, as a store without
+    tables."""
+    if is_foreign(path):
         raise AnalysisError(f"{path}: not an SQLite database, so not a symreward store")
 
 

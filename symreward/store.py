@@ -140,21 +140,24 @@ def _is_sqlite(path: Path) -> bool:
         return False
 
 
-def _refuse_foreign(path: Path) -> None:
-    """Refuse a file that is not empty and does not start with SQLite's header: SQLite itself
-    takes a file shorter than its header for an empty database, and a writer would then build
-    a new store over it. (An empty file is what an interrupted creation left; it is finished.)
-
-    Raises:
-        StoreError: not a symreward store (not an SQLite file). A file that cannot be read is
-            left to SQLite, whose fault is reported as the others (:func:`_problem`).
-    """
+def is_foreign(path: Path) -> bool:
+    """Whether ``path`` is a non-empty file that does not start with SQLite's header: SQLite
+    itself takes a file shorter than its header for an empty database, so a writer would build a
+    new store over it and a reader would see an empty one. (An empty file is what an
+    interrupted creation left.) A file that cannot be read is not called foreign: SQLite
+    reports that fault."""
     try:
         with path.open("rb") as fh:
             head = fh.read(len(_MAGIC))
     except OSError:
-        return
-    if head and head != _MAGIC:
+        return False
+    return bool(head) and head != _MAGIC
+
+
+def _refuse_foreign(path: Path) -> None:
+    """Raise :class:`StoreError` for a file that :func:`is_foreign` calls foreign (a writer
+    would replace it); an empty one is finished as an interrupted creation."""
+    if is_foreign(path):
         raise StoreError(f"{str(path)!r} is not a symreward store (not an SQLite file)")
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import pytest
 
+from native_helpers import FAST_BUILD, LOADER, PLANT_C
 from symreward.native import build
 
 CC = build._compiler()
@@ -48,26 +49,7 @@ pytestmark = [
     pytest.mark.skipif(not os.access(SYSTEM_PYTHON, os.X_OK), reason=f"no {SYSTEM_PYTHON}"),
 ]
 
-PLANT_C = r"""
-#include <stdio.h>
-#include <stdlib.h>
-__attribute__((constructor)) static void planted(void) {
-    const char *path = getenv("PLANT_MARKER");
-    FILE *f = path ? fopen(path, "w") : NULL;
-    if (f) { fputs("constructor ran\n", f); fclose(f); }
-}
-"""
 
-LOADER = """
-import json, warnings
-warnings.simplefilter("always")
-with warnings.catch_warnings(record=True) as caught:
-    from symreward.native import build_error, kernels
-    k = kernels()
-print(json.dumps({"loaded": k is not None, "why": build_error(),
-                  "warnings": [str(w.message) for w in caught
-                               if str(w.message).startswith("symreward:")]}))
-"""
 
 # Renames every build folder of root's that appears in TMPDIR, puts a folder of its own under the
 # name, and keeps replacing the object files the compiler writes into it with its trojan until
@@ -121,10 +103,6 @@ def _as_nobody(*args: str) -> subprocess.Popen:
     uid = _nobody()
     return subprocess.Popen([SYSTEM_PYTHON, "-c", *args], user=uid, group=uid, cwd="/",
                             env={"PATH": "/usr/bin:/bin"})
-
-
-#: The loader is under attack here, not the kernels: an -O0 build takes a second, not ~10.
-FAST_BUILD = (os.environ.get("SYMREWARD_NATIVE_CFLAGS", "") + " -O0").strip()
 
 
 def _load(env: dict[str, str], *, drop: tuple[str, ...] = ()) -> dict:

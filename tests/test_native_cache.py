@@ -26,6 +26,7 @@ from pathlib import Path
 
 import pytest
 
+from native_helpers import FAST_BUILD, LOADER, PLANT_C
 from symreward.native.build import _compiler
 
 CC = _compiler()
@@ -33,26 +34,7 @@ NOBODY = 65534
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler: kernels cannot build")
 needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="chown to another user needs root")
 
-PLANT_C = r"""
-#include <stdio.h>
-#include <stdlib.h>
-__attribute__((constructor)) static void planted(void) {
-    const char *path = getenv("PLANT_MARKER");
-    FILE *f = path ? fopen(path, "w") : NULL;
-    if (f) { fputs("constructor ran\n", f); fclose(f); }
-}
-"""
 
-LOADER = """
-import json, warnings
-warnings.simplefilter("always")
-with warnings.catch_warnings(record=True) as caught:
-    from symreward.native import build_error, kernels
-    k = kernels()
-print(json.dumps({"loaded": k is not None, "why": build_error(),
-                  "warnings": [str(w.message) for w in caught
-                               if str(w.message).startswith("symreward:")]}))
-"""
 
 
 @pytest.fixture(scope="module")
@@ -79,11 +61,6 @@ def planted_lib(tmp_path_factory) -> Path:
 def _lib_name(reference: Path) -> str:
     (lib,) = reference.glob("kernels-*.so")
     return lib.name
-
-
-#: These tests are about which library the loader trusts, not about the kernels' speed: an -O0
-#: build (a second, against ~10 s at -O3; a cache key of its own) keeps each load short.
-FAST_BUILD = (os.environ.get("SYMREWARD_NATIVE_CFLAGS", "") + " -O0").strip()
 
 
 def _env(tmp: Path, **overrides: os.PathLike | str | None) -> dict[str, str]:

@@ -352,10 +352,10 @@ def test_unwritable_cache_falls_back_to_the_temp_dir(tmp_path) -> None:
 
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("a file where the cache folder should be")
-    # an -O0 build: this is about where the cache goes, not the kernels' speed (1 s, not ~10)
-    fast = (os.environ.get("SYMREWARD_NATIVE_CFLAGS", "") + " -O0").strip()
+    from native_helpers import FAST_BUILD  # this is about where the cache goes, not speed
+
     env = {**os.environ, "SYMREWARD_CACHE": str(blocker / "cache"), "TMPDIR": str(tmp_path),
-           "SYMREWARD_NATIVE_CFLAGS": fast}
+           "SYMREWARD_NATIVE_CFLAGS": FAST_BUILD}
     code = "from symreward.native import kernels; assert kernels() is not None"
     subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
     assert list((tmp_path / f"symreward-{os.getuid()}" / "native").glob("kernels-*.so"))
