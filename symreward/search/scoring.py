@@ -211,8 +211,7 @@ class Scorer:
                                               baseline=len(members) > len(pop))
         baseline_scores = None
         if len(members) > len(pop):  # the baseline's curve scores: the others' reference
-            baseline_scores = [curve_score(self._fit(members[-1], r).components, f)
-                               for r in results[len(pop)]]
+            baseline_scores = self._curve_scores(members[-1], results[len(pop)])
         per_job = self._wall / self._trainings if self._trainings else 0.0
 
         records: list[EvaluationRecord] = []
@@ -283,9 +282,7 @@ class Scorer:
             width = hi - lo
             if baseline and lo == 0:
                 results[len(members) - 1] = got[len(cands) * width:]
-                base_scores.extend(curve_score(self._fit(members[-1], r).components,
-                                               self.cfg.fitness)
-                                   for r in results[len(members) - 1])
+                base_scores.extend(self._curve_scores(members[-1], results[len(members) - 1]))
             return [got[k * width:(k + 1) * width] for k in range(len(cands))]
 
         if not racing or not racers:
@@ -321,6 +318,10 @@ class Scorer:
         return score(curve.mean_length, evaluate_numpy(ind, self.states, pset=self.pset),
                      self.cfg.fitness, shaping_mean=getattr(res, "shaping_mean", None),
                      shaping_std=getattr(res, "shaping_std", None))
+
+    def _curve_scores(self, ind: Individual, results: Sequence[CurveSource]) -> list[float]:
+        """The seed-dependent part of ``ind``'s fitness on each result (:func:`curve_score`)."""
+        return [curve_score(self._fit(ind, r).components, self.cfg.fitness) for r in results]
 
     def _over_seeds(self, ind: Individual, results: Sequence[CurveSource],
                     baseline: Sequence[float] | None
