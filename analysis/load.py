@@ -47,7 +47,7 @@ COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "runs": MappingProxyType({
         "run_id": "int", "kind": "text", "group_label": "text", "algo": "text", "env": "text",
         "seed": "int", "config_json": "object", "status": "text", "created_at": "text",
-        "finished_at": "text?",
+        "finished_at": "text?", "git_sha": "text?",
     }),
     "evaluations": MappingProxyType({
         "eval_id": "int", "run_id": "int", "generation": "int", "idx": "int",

@@ -143,6 +143,8 @@ def _runs_section(store: Store) -> list[dict[str, Any]]:
             "n_generations": int((gen["run_id"] == run_id).sum()),
             "best_fitness": float(mine["fitness"].max()) if len(mine) else math.nan,
             "n_trainings": int((tr["run_id"] == run_id).sum()),
+            # the commit that wrote the run: what every number exported from it comes from
+            "git_sha": None if pd.isna(r.get("git_sha")) else str(r.get("git_sha")),
         })
     return out
 

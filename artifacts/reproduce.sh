@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The exact commands that produced artifacts/ (run from the repository root with the venv active).
-# Usage: artifacts/reproduce.sh [b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|analyze|all]
+# Usage: artifacts/reproduce.sh [b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|analyze|all]
 # Stores go to $DIR (default /tmp/symreward-repro), never into the repository; every stage
 # takes --resume, so a killed stage continues where it stopped, across sessions.
 # Wall times: the 2-core development machine, each chain pinned to one core (taskset -c N) while
@@ -62,6 +62,12 @@ measurements() {  # the Measurements section: B at scale 0.1 and C with all thre
   export_store v v
   python artifacts/measurements_table.py > "$OUT/measurements.txt"
 }
+v23() {  # V again on today's pipeline (issue 23), its default size with the paired settings (4
+  # common seeds, absolute and relative) beside schedules x budgets; both cores (V's own
+  # training.backend = processes). PPO 10 min, DQN WALL_DQN, 2026-12-22, commit f5dc727.
+  symreward experiment run V --db "$DIR/v23.db" --resume
+  export_store v23 v23
+}
 analyze() {
   for s in b:b_ppo b_dqn:b_dqn c_evolved:c_evolved c_thesis:c_thesis a:a d_ppo:d_ppo \
            d_dqn_mc:d_dqn_mc d_dqn_ac:d_dqn_ac; do
@@ -70,7 +76,7 @@ analyze() {
   python artifacts/results_table.py > "$OUT/results.txt"
 }
 case "${1:-all}" in
-  b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|analyze) "$1" ;;
+  b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|analyze) "$1" ;;
   all) (b_ppo; b_dqn; c_evolved; c_thesis) & (a; d_ppo; d_dqn) & wait; analyze ;;
   *) echo "unknown stage: $1" >&2; exit 2 ;;
 esac

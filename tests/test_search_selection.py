@@ -167,8 +167,14 @@ def test_analyze_puts_the_selected_score_beside_the_rescored_one(tmp_path):
     fast = ["--no-simplify", "--no-semantic", "--clusters", "2"]
     res = CliRunner().invoke(main, ["analyze", str(db), "--json", *fast])
     assert res.exit_code == 0, res.output
-    sel = json.loads(res.stdout)["selection"]
+    report = json.loads(res.stdout)
+    sel = report["selection"]
     assert len(sel["picks"]) == 2 and sum(p["is_pick"] for p in sel["picks"]) == 1
+    # every exported number can name the commit that wrote its run
+    conn = sqlite3.connect(db)
+    (sha,) = conn.execute("SELECT git_sha FROM runs").fetchone()
+    conn.close()
+    assert [r["git_sha"] for r in report["runs"]] == [sha]
     for p in sel["picks"]:
         assert p["gap"] == pytest.approx(p["selected"] - p["rescored"]) and p["seeds"] == 4
     (group,) = sel["by_group"]
