@@ -64,7 +64,7 @@ measurements() {  # the Measurements section: B at scale 0.1 and C with all thre
 }
 v23() {  # V again on today's pipeline (issue 23), its default size with the paired settings (4
   # common seeds, absolute and relative) beside schedules x budgets; both cores (V's own
-  # training.backend = processes). PPO 10 min, DQN WALL_DQN, 2026-12-22, commit f5dc727.
+  # training.backend = processes). PPO 10 min, DQN 20 min, 2026-12-22, commit f5dc727.
   symreward experiment run V --db "$DIR/v23.db" --resume
   export_store v23 v23
 }
