@@ -78,6 +78,11 @@ CAPTIONS = {
         "metric; p-values of the paired sign test over the shared seeds where the groups "
         "are paired by seed, else of the log-rank test, Holm-corrected; 'censored': the "
         "median was not reached.",
+    "fitness_validity_viable":
+        "Fitness validity over the viable trees: as the fitness validity table, over the "
+        "candidates whose final training reached the threshold under each measure (for AUC, "
+        "under trailing-100), so each measure has its own n; separating catastrophic trees "
+        "from the rest, which decides the table over all candidates, plays no part here.",
     "winners_curse":
         "Winner's curse: each run's best distinct trees re-scored on held-out seeds the search "
         "never trained with (search.rescore_top, search.rescore_seeds); selected at: the "
@@ -356,6 +361,9 @@ def _table_specs(report: Mapping[str, Any]) -> dict[str, tuple[list[Mapping[str,
             Column("power", _get("mde_power"), "rate", shared=True),
             Column("min. detectable\nspeedup", _mde, "num"),
             Column("method", _get("mde_method"), shared=True)]),
+    "fitness_validity_viable": (report.get("validity", {}).get("viable_table", []), [
+            Column("fitness setting", _get("setting"), "text", 0.15),
+            *[Column(f"rho vs {m}\n(reached)", _get(m)) for m in _validity_measures()]]),
     "winners_curse": (report.get("selection", {}).get("picks", []), [
             Column("group", _get("group"), shared=True), Column("run", _get("run_id"), "int"),
             Column("held-out\nseeds", _get("seeds"), "int"),
@@ -414,6 +422,7 @@ def _grouped(records: list[Mapping[str, Any]], section: Callable[[Row], str] | N
 _SECTIONS = {"evolution_comparisons": _family, "training_comparisons": _family_measure,
              "training_summary": _family, "convergence": _family, "diversity": _family,
              "bloat": _family, "fitness_validity": _algorithm_score,
+             "fitness_validity_viable": _algorithm_score,
              "convergence_comparisons": _family_metric, "reward_scale_controls": _family_metric,
              "convergence_power": _family_metric}
 

@@ -1070,6 +1070,10 @@ def tables(report: Mapping[str, Any]) -> dict[str, pd.DataFrame]:
     add("fitness_validity", report.get("validity", {}).get("table", []),
         ["algo", "setting", "score", "n", *validity.MEASURES],
         {m: f"rho vs {m}" for m in validity.MEASURES} | {"n": "candidates"})
+    # the same over the candidates whose final training reached the threshold (per measure)
+    add("fitness_validity_viable", report.get("validity", {}).get("viable_table", []),
+        ["algo", "setting", "score", *validity.MEASURES],
+        {m: f"rho vs {m} (reached)" for m in validity.MEASURES})
     # what the search selected its picks at, against their re-scores on held-out seeds
     add("winners_curse", report.get("selection", {}).get("picks", []),
         ["group", "run_id", "expr", "seeds", "selected", "rescored", "gap", "is_pick"],

@@ -61,7 +61,8 @@ MIN_CANDIDATES = 3
 
 def empty_section() -> dict[str, Any]:
     """The section of a store without experiment V."""
-    return {"measures": dict(MEASURES), "rows": [], "table": [], "points": [], "baselines": []}
+    return {"measures": dict(MEASURES), "rows": [], "table": [], "viable_rows": [],
+            "viable_table": [], "points": [], "baselines": []}
 
 
 # ------------------------------------------------------------------------------- statistics
@@ -268,7 +269,7 @@ def validity_section(store: Any, *, times: pd.DataFrame, auc: pd.DataFrame,
     if cands.empty:
         return empty_section()
     finals = _final_measures(list(cands["run_id"]), store.trainings, times, auc)
-    rows, points, baselines = [], [], []
+    rows, viable, points, baselines = [], [], [], []
     for algo, mine in cands.groupby("algo", sort=False):
         baseline = next((b for b in mine["baseline"] if b), None)
         if baseline is not None:
@@ -280,7 +281,10 @@ def validity_section(store: Any, *, times: pd.DataFrame, auc: pd.DataFrame,
             points += pts
             rows += _correlations(str(algo), setting, pts, n_resamples=n_resamples, seed=seed,
                                   warn=warn)
+            viable += _correlations(str(algo), setting, pts, n_resamples=n_resamples,
+                                    seed=seed, warn=warn, viable=True)
     return {"measures": dict(MEASURES), "rows": rows, "table": validity_table(rows),
+            "viable_rows": viable, "viable_table": validity_table(viable, with_n=True),
             "points": points, "baselines": baselines}
 
 
@@ -310,26 +314,36 @@ def _points(algo: str, setting: Mapping[str, Any], cands: pd.DataFrame,
     return out
 
 
+def _reached(point: Mapping[str, Any], measure: str) -> bool:
+    """Whether the candidate's final training reached the threshold under ``measure`` (its KM
+    median was reached; for ``auc``, under trailing-100)."""
+    metric = "trailing-100" if measure == "auc" else measure
+    return point.get(f"{metric}_censored") is False
+
+
 def _correlations(algo: str, setting: Mapping[str, Any], points: Sequence[Mapping[str, Any]], *,
-                  n_resamples: int, seed: int,
-                  warn: Callable[[str], None]) -> list[dict[str, Any]]:
+                  n_resamples: int, seed: int, warn: Callable[[str], None],
+                  viable: bool = False) -> list[dict[str, Any]]:
     """One row per score and final measure: Spearman's rho of the score against the measure,
-    with its CI."""
+    with its CI; with ``viable``, over the candidates whose final training reached the
+    threshold under that measure only (:func:`_reached`): the trees a search has to tell
+    apart, where separating the catastrophic ones from the rest says nothing."""
     rows = []
     for score in SCORES:
         for measure in MEASURES:
             usable = [p for p in points if p.get(f"{measure}_value") is not None
-                      and p.get(score) is not None]
+                      and p.get(score) is not None and (not viable or _reached(p, measure))]
             x = [p[score] for p in usable]
             y = [p[f"{measure}_value"] for p in usable]
             result = spearman_ci(x, y, n_resamples=n_resamples, seed=seed)
-            if result["reason"]:
+            if result["reason"] and not viable:
                 warn(f"validity: {algo} {setting['setting']}: {score} vs {measure}: rho is n/a "
                      f"({result['reason']})")
             censored = sum(bool(p.get(f"{measure}_censored")) for p in usable)
             rows.append({"algo": algo, "group": setting["group"], "setting": setting["setting"],
                          "schedule": setting["schedule"], "fitness_steps": setting["steps"],
-                         "score": score, "measure": measure, "n_censored": censored, **result})
+                         "score": score, "measure": measure, "n_censored": censored,
+                         "trees": "viable" if viable else "all", **result})
     return rows
 
 
@@ -341,13 +355,15 @@ def _rho_text(row: Mapping[str, Any]) -> str:
     return f"{row['rho']:.2f}{ci}"
 
 
-def validity_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def validity_table(rows: Sequence[Mapping[str, Any]], *,
+                   with_n: bool = False) -> list[dict[str, Any]]:
     """One record per (algo, setting, score): n and ``rho [CI]`` per measure (``n/a`` where
-    undefined)."""
+    undefined); ``with_n``: each measure's own n beside it (the viable subsets differ per
+    measure), ``rho [CI] (n=N)``."""
     out: dict[tuple[str, str, str], dict[str, Any]] = {}
     for r in rows:
         rec = out.setdefault((r["algo"], r["group"], r["score"]), {
             "algo": r["algo"], "setting": r["setting"], "score": r["score"], "n": r["n"]})
         rec["n"] = max(rec["n"], r["n"])
-        rec[r["measure"]] = _rho_text(r)
+        rec[r["measure"]] = _rho_text(r) + (f" (n={r['n']})" if with_n else "")
     return list(out.values())

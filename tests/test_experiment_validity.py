@@ -163,6 +163,17 @@ def test_fitness_that_orders_the_final_trainings_gets_rho_one_and_reversed_minus
         ("final, 1,024 steps", "fitness"), ("final, 1,024 steps", "performance"),
         ("compressed, 1,024 steps", "fitness"), ("compressed, 1,024 steps", "performance")]
     assert table["rho vs eval"].iloc[0].startswith("1.00 [")
+    # over the viable trees: the candidate that never learns is left out, the order stays
+    viable = {(r["group"], r["score"], r["measure"]): r for r in report["validity"]["viable_rows"]}
+    for measure in ("trailing-100", "trailing-10", "eval", "auc"):
+        row = viable["V/ppo/fitness/final-1024", "fitness", measure]
+        assert row["n"] == 4 and row["trees"] == "viable" and row["n_censored"] == 0
+        assert row["rho"] == pytest.approx(1.0)
+        assert viable["V/ppo/fitness/compressed-1024", "fitness", measure]["rho"] == \
+            pytest.approx(-1.0)
+    reached = tables(report)["fitness_validity_viable"]
+    assert reached["rho vs eval (reached)"].iloc[0].startswith("1.00 [")
+    assert reached["rho vs eval (reached)"].iloc[0].endswith("(n=4)")
 
 
 def test_a_malformed_validity_entry_is_a_warning_naming_the_run(tmp_path):
