@@ -115,10 +115,9 @@ def evolve(
         raise ConfigError(exc.key, named_by_option(exc, options, overrides, _EVOLVE_KEYWORDS),
                           name_key=False, source=exc.source) from None
     check_study(db, cfg, kind=kind, resume=resume)
-    from symreward.tracking import check_available, check_folder, search_tracking, tracking_dir
+    from symreward.tracking import check_folder, search_tracking, tracking_dir
 
     if tracking_dir(cfg):
-        check_available("tensorboard")
         check_folder(tracking_dir(cfg), "tensorboard")
     evaluator = make_evaluator(cfg)
     try:

@@ -58,7 +58,10 @@ def check_available(option: str = "--tensorboard") -> None:
 
 
 def check_folder(directory: str | Path, option: str = "--tensorboard") -> Path:
-    """``directory`` created (with its parents), or a :class:`TrackingError` naming why not."""
+    """``directory`` created (with its parents), or a :class:`TrackingError` naming why not:
+    the tensorboard package missing (:func:`check_available`, checked first, so a refusal
+    creates no folder) or a folder that cannot be made."""
+    check_available(option)
     path = Path(directory)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -164,7 +167,6 @@ def search_tracking(cfg: Any, *, kind: str, forward: Callable[[Any], None] | Non
     if not directory:
         yield forward
         return
-    check_available(option="tracking.tensorboard")
     tracker = SearchTracker(check_folder(directory, option="tracking.tensorboard"), kind=kind,
                             config=cfg, forward=forward)
     try:

@@ -266,22 +266,24 @@ def check_memory(cfg: Any, *, available: int | None = None) -> None:
     Raises:
         ConfigError: one line with the estimate, its parts and the memory available.
     """
-    if available is None:
-        available = available_memory()
-    if available is None:
-        return
-    need = estimate_memory(cfg)
-    if need.total_bytes <= available:
-        return
     knobs = "training.workers, training.max_batch"
     if cfg.training.algo == "dqn":
         knobs += ", training.dqn.buffer_size, training.dqn.batch_size"
-    raise ConfigError(
-        "",
-        f"the run needs ~{need.total_bytes / _GIB:.1f} GiB ({need.describe()}), this machine "
-        f"has {available / _GIB:.1f} GiB available; lower {knobs}",
-        name_key=False,
-    )
+    problem = _over_memory("run", estimate_memory(cfg), available, knobs)
+    if problem:
+        raise ConfigError("", problem, name_key=False)
+
+
+def _over_memory(what: str, need: MemoryEstimate, available: int | None, knobs: str) -> str:
+    """The one-line refusal of ``what`` (a run, a training) whose estimate ``need`` exceeds
+    ``available`` bytes (default: :func:`available_memory`), or "" where it fits or the memory
+    available is unknown."""
+    if available is None:
+        available = available_memory()
+    if available is None or need.total_bytes <= available:
+        return ""
+    return (f"the {what} needs ~{need.total_bytes / _GIB:.1f} GiB ({need.describe()}), this "
+            f"machine has {available / _GIB:.1f} GiB available; lower {knobs}")
 
 
 def estimate_training_memory(algo: str, hyper: Any, *, agents: int, steps: int,
@@ -305,17 +307,11 @@ def check_training_memory(algo: str, hyper: Any, *, agents: int, steps: int,
     Raises:
         ValueError: one line with the estimate, its parts and the memory available.
     """
-    if available is None:
-        available = available_memory()
-    if available is None:
-        return
     need = estimate_training_memory(algo, hyper, agents=agents, steps=steps, env=env,
                                     evaluation=evaluation)
-    if need.total_bytes <= available:
-        return
-    raise ValueError(
-        f"the training needs ~{need.total_bytes / _GIB:.1f} GiB ({need.describe()}), this "
-        f"machine has {available / _GIB:.1f} GiB available; lower {knobs}")
+    problem = _over_memory("training", need, available, knobs)
+    if problem:
+        raise ValueError(problem)
 
 
 def check_resources(cfg: Any) -> None:

@@ -267,7 +267,7 @@ def _tracking_dir(cfg: Any) -> str:
 def _check_tracking(cfg: Any, params: dict[str, Any]) -> None:
     """Refuse, before anything is trained, tracking without the tensorboard package or into a
     folder that cannot be created (one ``Error:`` line naming the option or config key)."""
-    from symreward.tracking import TrackingError, check_available, check_folder, tracking_dir
+    from symreward.tracking import TrackingError, check_folder, tracking_dir
 
     directory = tracking_dir(cfg)
     if not directory:
@@ -275,7 +275,6 @@ def _check_tracking(cfg: Any, params: dict[str, Any]) -> None:
     option = ("--tensorboard" if params.get("tensorboard") is not None
               and directory == str(params["tensorboard"]) else "tracking.tensorboard")
     try:
-        check_available(option)
         check_folder(directory, option)
     except TrackingError as exc:
         raise click.UsageError(str(exc)) from None

@@ -179,10 +179,9 @@ def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
             envs: tuple[str, ...], as_json: bool, tensorboard: str | None = None) -> None:
     """Run experiment NAME (A1, A2, A3, A4, B, C, D, V) or 'all' into one store."""
     if tensorboard is not None:
-        from symreward.tracking import TrackingError, check_available, check_folder
+        from symreward.tracking import TrackingError, check_folder
 
         try:
-            check_available("--tensorboard")
             check_folder(tensorboard, "--tensorboard")
         except TrackingError as exc:
             raise click.UsageError(str(exc)) from None

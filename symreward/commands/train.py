@@ -478,10 +478,9 @@ def train(algo: str, env_name: str, shaping_text: str, clip_text: str | None, sh
     if db_path is not None:
         _check_db(db_path)
     if tensorboard_dir is not None:
-        from symreward.tracking import TrackingError, check_available, check_folder
+        from symreward.tracking import TrackingError, check_folder
 
         try:
-            check_available("--tensorboard")
             check_folder(tensorboard_dir, "--tensorboard")
         except TrackingError as exc:
             raise click.UsageError(str(exc)) from None
