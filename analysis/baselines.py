@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from symreward.analysis.envs import DEFAULT_ENV
-from symreward.analysis.load import Store
+from .envs import DEFAULT_ENV
+from .load import Store
 from symreward.baselines import NO_BASELINE, paired_baseline, verdict
 from symreward.store import BASELINE
 

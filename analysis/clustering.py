@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from symreward.analysis.semantics import behaviour_matrix, probe_states, rms_distances
+from .semantics import behaviour_matrix, probe_states, rms_distances
 
 
 def cluster_labels(distances: np.ndarray, *, n_clusters: int) -> np.ndarray:
@@ -55,7 +55,7 @@ def tree_edit_distances(prefixes: Sequence[str], *, env: str | None = None) -> n
     """
     import zss
 
-    from symreward.analysis.expressions import parse_stored
+    from .expressions import parse_stored
 
     trees = [_zss_tree(parse_stored(p, env)) for p in prefixes]
     k = len(trees)

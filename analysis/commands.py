@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator
 
 import click
 
-from symreward.analysis.comparisons import DEFAULT_HOLM_FAMILY, HOLM_FAMILIES
-from symreward.analysis.options import REPORT_OPTIONS
+from .comparisons import DEFAULT_HOLM_FAMILY, HOLM_FAMILIES
+from .options import REPORT_OPTIONS
 
 _DB = click.Path(exists=True, dir_okay=False, path_type=Path)
 
@@ -41,8 +41,8 @@ class CommandError(click.ClickException):
 
 
 def _open(db: Path) -> Any:
-    from symreward.analysis.errors import AnalysisError
-    from symreward.analysis.load import open_store
+    from .errors import AnalysisError
+    from .load import open_store
 
     try:
         return open_store(db)
@@ -54,7 +54,7 @@ def _output_dir(directory: Path | None, option: str) -> None:
     """Create an output folder before the work, so that one that cannot exist is refused early."""
     if directory is None:
         return
-    from symreward.analysis.options import make_output_folder
+    from .options import make_output_folder
 
     try:
         make_output_folder(directory, option)
@@ -145,8 +145,9 @@ def analyze(
 ) -> None:
     """Analyse the store DB: best expressions, clusters, diversity, bloat and, with --stats,
     comparisons between groups (runs.group_label)."""
-    from symreward.analysis.exports import write_figures, write_latex
-    from symreward.analysis.report import build_report, tables
+    from .exports import write_figures, write_latex
+    from .inspection import plural
+    from .report import build_report, tables
 
     store = _open(db)
     _output_dir(latex_dir, "--latex")
@@ -168,9 +169,9 @@ def analyze(
         click.echo(json.dumps(report, indent=2, allow_nan=False))
         return
     info = report["store"]
-    click.echo(f"{info['path']}: {_plural(info['n_runs'], 'run')}, "
-               f"{_plural(info['n_evaluations'], 'evaluation')}, "
-               f"{_plural(info['n_trainings'], 'training')}, groups: "
+    click.echo(f"{info['path']}: {plural(info['n_runs'], 'run')}, "
+               f"{plural(info['n_evaluations'], 'evaluation')}, "
+               f"{plural(info['n_trainings'], 'training')}, groups: "
                + ", ".join(g["group"] for g in report["groups"]))
     _print_tables(tables(report))
     if report.get("baseline", {}).get("note"):
@@ -178,7 +179,7 @@ def analyze(
     for warning in report["warnings"]:
         click.echo(f"warning: {warning}", err=True)
     if files:
-        click.echo(f"\nwrote {_plural(len(files), 'file')}:")
+        click.echo(f"\nwrote {plural(len(files), 'file')}:")
         for f in files:
             click.echo(f"  {f}")
 
@@ -201,10 +202,8 @@ def inspect_cmd(
     """The best distinct expressions in the store DB: raw and simplified forms, fitness and its
     components, and origin (run, generation, parents, operator); per environment where the
     store holds runs beyond CartPole (read with that environment's variables)."""
-    from symreward.analysis.envs import spec_named
-    from symreward.analysis.expressions import (COMPONENT_ORDER, describe_many,
-                                                select_evaluations, with_forms)
-    from symreward.analysis.report import best_per_env, env_of_exprs, to_jsonable
+    from .inspection import (baseline_trained, inspect_selection, no_shaping_lines, plural,
+                             record_lines)
 
     store = _open(db)
     runs = [int(r) for r in store.runs["run_id"]]
@@ -215,117 +214,28 @@ def inspect_cmd(
     if group is not None and group not in groups:
         raise click.BadParameter(f"no group {group!r} in {db} (groups: {_short(groups)})",
                                  param_hint="'--group'")
-    selected = select_evaluations(store.evaluations, run=run_id, group=group)
-    best = best_per_env(selected, n_best)  # each environment's own best: never compared
-    infos = describe_many(list(best["expr"]) if len(best) else [], timeout_s=timeout_s,
-                          simplify=simplify, env_of=env_of_exprs(selected))
-    best = with_forms(best, timeout_s=timeout_s, simplify=simplify, infos=infos)
-    from symreward.analysis.baselines import no_shaping_ranks, zero_keys
-    from symreward.baselines import NO_BASELINE, describe, paired_baseline
-
-    records = to_jsonable(best.to_dict(orient="records"))
-    for r in records:
-        r["weights"] = _fitness_weights(store, r.get("run_id"))
-        r["baseline"] = paired_baseline({k: r.get(k) for k in ("absolute", "relative",
-                                                               "relative_se", "seeds")})
-    no_shaping = to_jsonable(no_shaping_ranks(selected, zero_keys(store)))
-    note = (None if not records or any(r["baseline"] for r in records) else NO_BASELINE)
+    selected, found = inspect_selection(store, run=run_id, group=group, n_best=n_best,
+                                        timeout_s=timeout_s, simplify=simplify)
+    records, note = found["best"], found["baseline_note"]
     if as_json:
         click.echo(json.dumps({"store": str(db), "run": run_id, "group": group,
-                               "n_evaluations": int(len(selected)), "best": records,
-                               "no_shaping": no_shaping, "baseline_note": note},
+                               "n_evaluations": int(len(selected)), **found},
                               indent=2, allow_nan=False))
         return
     if not records:
         click.echo(f"{db}: no evaluations" + (" match the selection" if len(store.evaluations)
                                               else " stored yet"))
         return
-    click.echo(f"{db}: {_plural(len(selected), 'evaluation')}, best "
-               f"{_plural(len(records), 'distinct expression')}")
+    click.echo(f"{db}: {plural(len(selected), 'evaluation')}, best "
+               f"{plural(len(records), 'distinct expression')}")
     for r in records:
-        parts = [f"{k} {r[k]:.4g}" + (" (weight 0: not in the fitness)"
-                                      if r["weights"].get(k) == 0 else "")
-                 for k in COMPONENT_ORDER if isinstance(r.get(k), float)]
-        click.echo(f"\n#{r['rank']}  fitness {r['fitness']:.4g}"
-                   + (f"  ({', '.join(parts)})" if parts else ""))
-        if r.get("env"):
-            spec = spec_named(r["env"])
-            click.echo(f"    env:        {spec.name} (variables {', '.join(spec.variables)}; "
-                       f"measure: episode {spec.measure}, threshold {spec.threshold:g})")
-        click.echo(f"    raw:        {r['expr']}")
-        if r.get("infix"):
-            click.echo(f"    infix:      {r['infix']}")
-        simplified = r.get("simplified") or f"(not simplified: {r.get('status')})"
-        click.echo(f"    simplified: {simplified}")
-        if r.get("latex"):
-            click.echo(f"    latex:      {r['latex']}")
-        click.echo(f"    size {r['size']}, depth {r['depth']}; run {r['run_id']} "
-                   f"(group {r['group_label']}), generation {r['generation']}, index {r['idx']}, "
-                   f"operator {r['operator']}, parents {r['parents']}; "
-                   f"{_plural(r['n_evaluations'], 'evaluation')} of this key, first in generation "
-                   f"{r['first_generation']}")
-        if r["baseline"]:
-            click.echo(f"    baseline:   {describe(r['baseline'])}")
-        if r.get("error"):
-            click.echo(f"    note: {r['error']}")
-    controls = store.controls
-    trained = bool(len(controls)) and bool(
-        ((controls["operator"] == "baseline")
-         & controls["run_id"].isin(selected["run_id"].unique())).any())
-    _echo_no_shaping(no_shaping, records, trained=trained)
+        for line in record_lines(r):
+            click.echo(line)
+    for line in no_shaping_lines(found["no_shaping"], records,
+                                 trained=baseline_trained(store, selected)):
+        click.echo(line)
     if note:
         click.echo(f"\nbaseline: {note}")
-
-
-def _echo_no_shaping(ranks: list[dict[str, Any]], records: list[dict[str, Any]], *,
-                     trained: bool) -> None:
-    """Where the no-shaping tree (0 and its equivalents by canonical key) ranks among the
-    distinct trees, or that the selection never evaluated it (``trained``: the unshaped
-    baseline was trained beside the generations, not as a member)."""
-    if not ranks:
-        click.echo("\nno shaping (the tree 0 or an equivalent): not evaluated as a member of "
-                   "this selection" + ("; the unshaped baseline was trained beside every "
-                                       "generation (the baseline lines above)" if trained else ""))
-        return
-    for z in ranks:
-        where = f" ({z['env']})" if len(ranks) > 1 else ""
-        shown = any(r.get("eval_id") == z["eval_id"] for r in records)
-        gain = f", gain {z['gain']:+.4g}" if z.get("gain") is not None else ""
-        if z.get("performance") is not None:
-            gain += f", performance {z['performance']:.4g}"
-        click.echo(f"\nno shaping{where} (the tree 0 or an equivalent, here {z['expr']}): rank "
-                   f"{z['rank']} of {z['of']} distinct trees, fitness {z['fitness']:.4g}{gain} "
-                   f"(run {z['run_id']}, group {z['group_label']}, generation "
-                   f"{z['generation']}); {_plural(z['above'], 'distinct tree')} scored higher"
-                   + ("" if shown else ", so it is not among those listed"))
-
-
-def _plural(n: int, noun: str) -> str:
-    """``"1 distinct tree"``, ``"3 distinct trees"``."""
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
-
-
-#: The fitness weights (run config ``fitness.lambda_<component>``) of the penalty components.
-_WEIGHTED = ("domain", "const", "forgetting", "volatility")
-
-
-def _fitness_weights(store: Any, run_id: Any) -> dict[str, float]:
-    """component -> its weight in the fitness of run ``run_id``, from the run's stored config
-    (``fitness.lambda_<component>``; performance weighs 1); empty where the config does not
-    say."""
-    if run_id is None or "config" not in store.runs.columns:
-        return {}
-    rows = store.runs.loc[store.runs["run_id"] == int(run_id), "config"]
-    config = rows.iloc[0] if len(rows) else None
-    fitness = config.get("fitness") if isinstance(config, dict) else None
-    if not isinstance(fitness, dict):
-        return {}
-    weights = {"performance": 1.0}
-    for name in _WEIGHTED:
-        value = fitness.get(f"lambda_{name}")
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            weights[name] = float(value)
-    return weights
 
 
 def _short(items: list[Any], limit: int = 20) -> str:

@@ -26,7 +26,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from symreward.analysis.load import Store
+    from .load import Store
 
 # stats (scipy) and load (pandas) are imported where used: the analyze command reads these two
 # constants when ``symreward --help`` builds its options.
@@ -127,7 +127,7 @@ def apply_holm(
     """Holm-correct ``rows`` in place over the families of ``scope``, per value of the row key
     ``measure``: writes ``<prefix>p_holm`` and ``<prefix>reject`` (and, without a prefix,
     ``holm_scope``, ``holm_family`` and ``holm_family_size``) from each row's ``p_key``."""
-    from symreward.analysis import stats
+    from . import stats
 
     names = [holm_family_name(scope, str(r["family"])) for r in rows]
     keys = [(r[measure], n if n is not None else i) for i, (r, n) in enumerate(zip(rows, names))]
@@ -193,7 +193,7 @@ def paired_note(rows: Sequence[Mapping[str, Any]], section: str, *,
                 logrank_beside: bool = False) -> str | None:
     """A warning naming how many comparisons of ``section`` were paired, and what that means
     (``logrank_beside``: the rows also show the log-rank test); None where none was."""
-    from symreward.analysis import stats
+    from . import stats
 
     tests = sorted({str(r["test"]) for r in rows if r.get("paired")})
     if not tests:

@@ -3,7 +3,7 @@
 A constant-control arm (group ``<arm>_const``, written by experiments B and C) trains with the
 shaping replaced by a constant equal to the arm's recorded mean shaping term: same reward scale,
 no information about the states. For every arm with such a control and an unshaped baseline in
-its family (:func:`analysis.report.is_baseline`), a two-sided test (Holm over the family's
+its family (:func:`analysis.grouping.is_baseline`), a two-sided test (Holm over the family's
 tests) says whether the arm reaches the threshold sooner than the baseline and than its
 control: the paired sign test over the shared seeds where the two groups are paired by seed
 (:func:`analysis.stats.pairing`: B's and C's final trainings share their seeds by design), else
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from symreward.analysis import stats
+from . import stats
 
 __all__ = ["CONST_SUFFIX", "reward_scale_controls", "shaping_mode_of"]
 

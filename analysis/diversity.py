@@ -24,7 +24,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from symreward.analysis.semantics import behaviour_matrix, probe_states, rms_distances
+from .semantics import behaviour_matrix, probe_states, rms_distances
 
 
 def fitness_entropy(fitness: Sequence[float] | np.ndarray, *, edges: np.ndarray) -> float:

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from symreward.analysis.errors import AnalysisError
+from .errors import AnalysisError
 from symreward.envs.spec import (CARTPOLE, ENV_SPECS, EnvSpec, builtin_spec, register_stored_spec,
                                  spec_from_record, stored_spec)
 

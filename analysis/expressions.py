@@ -14,8 +14,8 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
-from symreward.analysis.envs import DEFAULT_ENV
-from symreward.analysis.errors import AnalysisError
+from .envs import DEFAULT_ENV, spec_named
+from .errors import AnalysisError
 
 #: The fitness components every evaluation stores, in report order (others follow, sorted).
 COMPONENT_ORDER = ("performance", "domain", "const", "forgetting", "volatility")
@@ -55,7 +55,7 @@ def parse_stored(prefix: str, env: str | None = None) -> Any:
     """
     from symreward.expr import ExprError, parse_expr, reading_pset
 
-    which = None if env in (None, DEFAULT_ENV) else env
+    which = None if env in (None, DEFAULT_ENV) else spec_named(env)  # the spec, not its name
     try:
         return parse_expr(prefix, reading_pset(env=which))
     except ExprError as first:

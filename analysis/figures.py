@@ -6,12 +6,18 @@ Every function writes one file and returns its path; none shows a window.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+
+
+def slug(text: str) -> str:
+    """A file-name-safe version of a label (a figure's file names its family or group)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "all"
 
 
 def _pyplot() -> Any:

@@ -30,51 +30,47 @@ from pandas.api.types import infer_dtype
 
 from symreward.analysis.envs import spec_named, spec_of_config
 from symreward.analysis.errors import AnalysisError
-from symreward.store import BASELINE, RESCORE, is_foreign
-from symreward.store import OPERATORS as STORE_OPERATORS
+from symreward import schema
+from symreward.schema import BASELINE, RESCORE
+from symreward.store import is_foreign
 
-APP = "symreward"
+APP = schema.APP
 SUPPORTED_SCHEMA_VERSIONS = ("1",)
 
-#: What each column the analysis reads must hold, per table. Scalars: ``int``, ``int>=0`` and
-#: ``int>=1`` (integers at least 0 or 1), ``real`` (a finite number below REAL_LIMIT in
-#: magnitude), ``text`` and ``operator`` (one of :data:`OPERATORS`), with a trailing ``?`` where
-#: NULL is allowed. JSON text: ``ids`` (a list of 64-bit integers, decoded to a list), ``steps``
-#: (the same, decoded to an int64 array), ``object`` (any JSON object) and ``scores`` (an object
-#: of numbers as ``real``). ``evaluations.curve_json`` is not read, only checked in SQLite
-#: (:data:`CHECKED_IN_SQL`).
-COLUMN_KINDS: Mapping[str, Mapping[str, str]] = MappingProxyType({
-    "runs": MappingProxyType({
-        "run_id": "int", "kind": "text", "group_label": "text", "algo": "text", "env": "text",
-        "seed": "int", "config_json": "object", "status": "text", "created_at": "text",
-        "finished_at": "text?", "git_sha": "text?",
-    }),
-    "evaluations": MappingProxyType({
-        "eval_id": "int", "run_id": "int", "generation": "int", "idx": "int",
-        "parent_ids": "ids", "operator": "operator", "expr": "text", "canonical_key": "text",
-        "size": "int>=1", "depth": "int>=0", "train_seed": "int", "components_json": "scores",
-        "fitness": "real", "wall_time_s": "real", "trained": "int", "reused_from": "int?",
-    }),
-    "generations": MappingProxyType({
-        "run_id": "int", "generation": "int", "members_json": "ids", "stats_json": "object",
-    }),
-    "trainings": MappingProxyType({
-        "training_id": "int", "run_id": "int", "algo": "text", "env": "text", "shaping": "text",
-        "seed": "int", "total_steps": "int", "episode_end_steps_json": "steps",
-        "episode_lengths_json": "steps", "steps_to_threshold": "int?",
-        "final_mean_length": "real",
-    }),
-})
+#: Kinds checked inside SQLite without the column being read into the snapshot (it can dominate
+#: the file). ``curve``: a JSON object of lists of finite numbers (below REAL_LIMIT in
+#: magnitude), e.g. ``{"steps": [...], "mean_length": [...]}``.
+_CHECKED_IN_SQL_KINDS = frozenset({"curve"})
 
-#: How a search records where each evaluated tree came from (declared once, by the writer).
-OPERATORS = STORE_OPERATORS
+
+def _kinds(*, in_sql: bool) -> Mapping[str, Mapping[str, str]]:
+    """Per table (in the schema's order, those with any), column -> kind of the columns the
+    schema gives a kind (:attr:`symreward.schema.Column.kind`): the ones checked inside SQLite
+    (``in_sql``) or the others."""
+    out = {}
+    for table in schema.TABLES.values():
+        kinds = {c.name: c.kind for c in table.columns
+                 if c.kind is not None and (c.kind in _CHECKED_IN_SQL_KINDS) == in_sql}
+        if kinds:
+            out[table.name] = MappingProxyType(kinds)
+    return MappingProxyType(out)
+
+
+#: What each column the analysis reads must hold, per table, as the schema declares it
+#: (:mod:`symreward.schema`). Scalars: ``int``, ``int>=0`` and ``int>=1`` (integers at least 0
+#: or 1), ``real`` (a finite number below REAL_LIMIT in magnitude), ``text`` and ``operator``
+#: (one of :data:`OPERATORS`), with a trailing ``?`` where NULL is allowed. JSON text: ``ids``
+#: (a list of 64-bit integers, decoded to a list), ``steps`` (the same, decoded to an int64
+#: array), ``object`` (any JSON object) and ``scores`` (an object of numbers as ``real``).
+#: ``evaluations.curve_json`` is not read, only checked in SQLite (:data:`CHECKED_IN_SQL`).
+COLUMN_KINDS: Mapping[str, Mapping[str, str]] = _kinds(in_sql=False)
+
+#: How a search records where each evaluated tree came from (declared once, by the schema).
+OPERATORS = schema.OPERATORS
 
 #: Columns checked without being read into the snapshot (they can dominate the file): per
-#: table, column -> kind. ``curve``: a JSON object of lists of finite numbers (below
-#: REAL_LIMIT in magnitude), e.g. ``{"steps": [...], "mean_length": [...]}``.
-CHECKED_IN_SQL: Mapping[str, Mapping[str, str]] = MappingProxyType({
-    "evaluations": MappingProxyType({"curve_json": "curve"}),
-})
+#: table, column -> kind (:data:`_CHECKED_IN_SQL_KINDS`).
+CHECKED_IN_SQL: Mapping[str, Mapping[str, str]] = _kinds(in_sql=True)
 
 #: Columns the analysis reads, per table. A store lacking any of them is not one we can read.
 REQUIRED_COLUMNS: Mapping[str, tuple[str, ...]] = MappingProxyType(

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from symreward.analysis.comparisons import HOLM_FAMILIES
+from .comparisons import HOLM_FAMILIES
 
 __all__ = ["OptionRule", "REPORT_OPTIONS", "check_report_options", "make_output_folder"]
 

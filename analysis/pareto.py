@@ -44,8 +44,8 @@ def pareto_fronts(evaluations: pd.DataFrame) -> list[dict[str, Any]]:
 def pareto_section(evaluations: pd.DataFrame) -> list[dict[str, Any]]:
     """:func:`pareto_fronts` with each tree's infix form (``expression``; the raw text where it
     does not parse)."""
-    from symreward.analysis.errors import AnalysisError
-    from symreward.analysis.expressions import parse_stored
+    from .errors import AnalysisError
+    from .expressions import parse_stored
     from symreward.expr import to_infix
 
     rows = pareto_fronts(evaluations)

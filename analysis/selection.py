@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from symreward.analysis.load import Store
+from .load import Store
 from symreward.store import BASELINE, RESCORE
 
 __all__ = ["selection_section", "rescored_picks"]

@@ -17,8 +17,8 @@ import numpy as np
 
 from symreward.canonical import PROBE_HIGH, PROBE_LOW
 
-from symreward.analysis.envs import DEFAULT_ENV, spec_named
-from symreward.analysis.errors import AnalysisError
+from .envs import DEFAULT_ENV, spec_named
+from .errors import AnalysisError
 
 
 def probe_states(*, n: int = 256, seed: int = 0, env: str | None = None) -> np.ndarray:
@@ -61,9 +61,9 @@ def behaviour_matrix(prefixes: Sequence[str], *, states: np.ndarray, env: str | 
     """
     from symreward.expr import evaluate_numpy, reading_pset
 
-    from symreward.analysis.expressions import parse_stored
+    from .expressions import parse_stored
 
-    which = None if env in (None, DEFAULT_ENV) else env
+    which = None if env in (None, DEFAULT_ENV) else spec_named(env)  # the spec, not its name
 
     out = np.zeros((len(prefixes), states.shape[0]))
     cache: dict[str, np.ndarray] = {}

@@ -1,17 +1,22 @@
 """Groups named by what differs: the settings in which their runs' stored configs differ.
 
 One helper for the figures (:mod:`analysis.exports`) and the tables and statistics
-(:mod:`analysis.report`), so both name a group alike (``mutation = 0.2``, not ``A2-0``).
+(:mod:`analysis.report`), so both name a group alike (``mutation = 0.2``, not ``A2-0``);
+:func:`name_groups` writes the names into the report's records.
 """
 
 from __future__ import annotations
 
 import re
-from typing import Any
 from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
-from symreward.analysis.load import Store
 from symreward.config import EXECUTION_KEYS
+
+from .grouping import families
+
+if TYPE_CHECKING:
+    from .load import Store
 
 
 def _flat(config: Any, prefix: str = "") -> dict[str, Any]:
@@ -78,7 +83,7 @@ def setting_names(store: Store, families: Mapping[str, list[str]]) -> dict[str, 
     say (:func:`parameter_labels`) or two groups of the family would get the same name.
 
     Args:
-        families: family -> its group labels (``analysis.report.families``).
+        families: family -> its group labels (:func:`analysis.grouping.families`).
     """
     out: dict[str, str | None] = {}
     for family, labels in families.items():
@@ -88,3 +93,23 @@ def setting_names(store: Store, families: Mapping[str, list[str]]) -> dict[str, 
         unique = len(set(named.values())) == len(named) == len(labels)
         out.update({g: named.get(g) if unique else None for g in labels})
     return out
+
+
+
+def name_groups(report: dict[str, Any], store: Store) -> None:
+    """Add to every record of ``report`` that names a group the setting that tells it apart
+    (``setting``, ``a_setting`` / ``b_setting``, ``base_setting`` / ``new_setting``; None where
+    the label is its name): :func:`setting_names` of the families of ``report["groups"]``."""
+    names = setting_names(store, families([g["group"] for g in report["groups"]]))
+    tr, evo = report["training"], report["evolution"]
+    for records, keys in (
+            (report["groups"], ("group",)), (evo["summary"], ("group",)),
+            (tr["summary"], ("group",)), (tr.get("convergence", []), ("group",)),
+            (tr.get("reward_scale", []), ("group",)), (evo["comparisons"], ("a", "b")),
+            (tr["comparisons"], ("a", "b")), (tr["convergence_comparisons"], ("base", "new")),
+            (tr.get("convergence_power", []), ("base",)),
+            (report["diversity_by_group"], ("group_label",))):
+        for r in records:
+            for key in keys:
+                named = "setting" if key in ("group", "group_label") else f"{key}_setting"
+                r[named] = names.get(r[key])

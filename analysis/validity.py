@@ -39,11 +39,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats as st
 
-from symreward.analysis import stats
-from symreward.analysis.errors import AnalysisError
+from . import stats
+from .errors import AnalysisError
+from .measures import convergence_times, training_measures
 
 __all__ = ["MEASURES", "SCORES", "MIN_CANDIDATES", "spearman_ci", "has_validity", "empty_section",
-           "validity_section", "validity_table"]
+           "validity_section", "validity_table", "report_section"]
 
 #: Final measures, name -> what it is (higher is better for each; see the module docstring).
 MEASURES: Mapping[str, str] = {
@@ -255,8 +256,9 @@ def validity_section(store: Any, *, times: pd.DataFrame, auc: pd.DataFrame,
 
     Args:
         store: an :class:`analysis.load.Store`.
-        times: :func:`analysis.report.convergence_times` of the store (per training and metric).
-        auc: :func:`analysis.report.training_measures` of its trainings (column ``auc``).
+        times: :func:`analysis.measures.convergence_times` of the store (per training and
+            metric).
+        auc: :func:`analysis.measures.training_measures` of its trainings (column ``auc``).
         n_resamples, seed: the bootstrap of the CIs (0: none).
         warn: gets one line per correlation that is n/a, and per candidate left out.
     Returns:
@@ -286,6 +288,18 @@ def validity_section(store: Any, *, times: pd.DataFrame, auc: pd.DataFrame,
     return {"measures": dict(MEASURES), "rows": rows, "table": validity_table(rows),
             "viable_rows": viable, "viable_table": validity_table(viable, with_n=True),
             "points": points, "baselines": baselines}
+
+
+def report_section(store: Any, *, n_resamples: int, seed: int,
+                   warn: Callable[[str], None]) -> dict[str, Any]:
+    """:func:`validity_section` of a store (an :class:`analysis.load.Store`) over its
+    convergence times and training measures (:mod:`analysis.measures`); the empty section
+    where the store holds no V final trainings."""
+    if not has_validity(store):
+        return empty_section()
+    return validity_section(store, times=convergence_times(store),
+                            auc=training_measures(store.trainings),
+                            n_resamples=n_resamples, seed=seed, warn=warn)
 
 
 def _points(algo: str, setting: Mapping[str, Any], cands: pd.DataFrame,

@@ -22,11 +22,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:  # pragma: no cover
+    from symreward.config import RunConfig
+    from symreward.training import Agent
     from symreward.analysis.load import Store
     from symreward.rl.results import TrainingResult
     from symreward.search.loop import GenerationReport, StudyResult
 
-__all__ = ["evolve", "train", "open_store", "analyze"]
+__all__ = ["evolve", "train", "load_agent", "evaluate", "open_store", "analyze"]
 
 #: The config key each keyword shortcut of :func:`evolve` sets, and the keyword: an error about
 #: a value given as a keyword names the keyword (as the command line names its option).
@@ -77,9 +79,7 @@ def evolve(
     """
     from symreward.arguments import (check_bool, check_callable, check_int, check_path,
                                      check_str, check_strings)
-    from symreward.backends import load_run_config, make_evaluator
-    from symreward.config import ConfigError, named_by_option
-    from symreward.search.loop import check_study, run_study, validate_config
+    from symreward.search.loop import check_study
 
     db = check_path(db, "db")
     config = check_path(config, "config", optional=True)
@@ -93,28 +93,57 @@ def evolve(
     for name, value in (("quick", quick), ("resume", resume), ("random_search", random_search)):
         check_bool(value, name)
     check_callable(on_generation, "on_generation")
+    kind = "random" if random_search else "evolve"
+    group = _evolve_group(kind, db=db, resume=resume, group=group, overrides=overrides,
+                          config=config)
+    options = {
+        "training.algo": algo, "env": env, "runs": runs, "group": group,
+        "search.seed_exprs": seed_exprs or None, "training.backend": backend,
+        "training.workers": workers,
+        "tracking.tensorboard": None if tensorboard is None else str(tensorboard),
+    }
+    cfg = _evolve_config(config=config, overrides=overrides, options=options, quick=quick)
+    check_study(db, cfg, kind=kind, resume=resume)
+    return _run_evolve(cfg, db, kind=kind, resume=resume, on_generation=on_generation)
+
+
+def _evolve_group(kind: str, *, db: Path, resume: bool, group: str | None,
+                  overrides: Sequence[str], config: Path | None) -> str | None:
+    """The group :func:`evolve` names: ``group``, else the kind's default group
+    (:func:`symreward.commands.evolve.default_group`), whose note it warns of."""
     from symreward.commands.evolve import default_group, names_group
 
-    kind = "random" if random_search else "evolve"
     fallback, note = default_group(kind, db=db, resume=resume, named=names_group(
         group=group, overrides=overrides, config_path=config))
     if note:
         import warnings
 
-        warnings.warn(note.removeprefix("note: "), stacklevel=2)
-    options = {
-        "training.algo": algo, "env": env, "runs": runs, "group": group if group is not None else fallback,
-        "search.seed_exprs": seed_exprs or None, "training.backend": backend,
-        "training.workers": workers,
-        "tracking.tensorboard": None if tensorboard is None else str(tensorboard),
-    }
+        warnings.warn(note.removeprefix("note: "), stacklevel=3)  # at evolve's caller
+    return group if group is not None else fallback
+
+
+def _evolve_config(*, config: Path | None, overrides: Sequence[str], options: dict[str, Any],
+                   quick: bool) -> RunConfig:
+    """The validated config of :func:`evolve` (an error about a keyword's value names it)."""
+    from symreward.backends import load_run_config
+    from symreward.config import ConfigError, named_by_option
+    from symreward.search.loop import validate_config
+
     try:
         cfg, _ = load_run_config(path=config, overrides=overrides, options=options, quick=quick)
         validate_config(cfg)
     except ConfigError as exc:
         raise ConfigError(exc.key, named_by_option(exc, options, overrides, _EVOLVE_KEYWORDS),
                           name_key=False, source=exc.source) from None
-    check_study(db, cfg, kind=kind, resume=resume)
+    return cfg
+
+
+def _run_evolve(cfg: RunConfig, db: Path, *, kind: str, resume: bool,
+                on_generation: Callable[[GenerationReport], None] | None) -> StudyResult:
+    """Run the checked study of :func:`evolve`: its tracking folder checked, through the
+    config's evaluator (closed afterwards)."""
+    from symreward.backends import make_evaluator
+    from symreward.search.loop import run_study
     from symreward.tracking import check_folder, search_tracking, tracking_dir
 
     if tracking_dir(cfg):
@@ -130,31 +159,56 @@ def evolve(
             close()
 
 
+#: The config key each keyword of :func:`train` sets, and the keyword (errors name it).
+_TRAIN_KEYWORDS: dict[str, str] = {
+    "env": "env", "training.algo": "algo", "training.device": "device",
+    "training.eval_every": "eval_every", "training.eval_episodes": "eval_episodes",
+    "training.shaping_mode": "shaping_mode", "training.shaping_clip": "shaping_clip",
+    "group": "group",
+}
+
+
 def train(
     *,
-    algo: Literal["ppo", "dqn"] = "ppo",
-    env: str = "CartPole",
+    algo: Literal["ppo", "dqn"] | None = None,
+    env: str | None = None,
     shaping: str = "none",
-    steps: int = 500_000,
+    steps: int | None = None,
     seeds: Iterable[int] | str = range(20),
-    shaping_mode: Literal["additive", "potential"] = "additive",
+    shaping_mode: Literal["additive", "potential"] | None = None,
     shaping_clip: tuple[float, float] | None = None,
-    eval_every: int = 5120,
-    eval_episodes: int = 5,
-    device: str = "cpu",
+    eval_every: int | None = None,
+    eval_episodes: int | None = None,
+    device: str | None = None,
+    preset: str | None = None,
+    config: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    db: str | Path | None = None,
+    group: str | None = None,
+    save: str | Path | None = None,
 ) -> list[TrainingResult]:
     """Train one agent per seed as one population batch (``symreward train``).
 
+    Config layers as :func:`evolve`'s, later wins: defaults, the env's RL Zoo layer,
+    ``preset``, ``config`` (a TOML file), the keywords (None: not given; then the config's
+    ``training.algo`` = ppo, ``env`` = CartPole, ``training.shaping_mode`` = additive,
+    ``training.eval_every`` = 5120, ``training.eval_episodes`` = 5, ``training.device`` = cpu,
+    ``group`` = default), ``overrides`` (``"training.ppo.learning_rate=1e-3"``). ``steps``
+    (None: ``training.final_steps``, 500,000).
+
     ``shaping``: ``"none"``, ``"manual"`` or an expression (prefix or infix text, parsed by the
     whitelist parser). ``seeds``: integers or a range text such as ``"0-19"``. PPO trains whole
-    rollouts of 512 steps, so ``steps`` is rounded down to a multiple of 512 (each result's
-    ``total_steps`` says how many ran). ``eval_every`` = 0 turns the periodic greedy evaluation
-    off.
+    rollouts (512 steps for CartPole), so ``steps`` is rounded down to a multiple of one rollout
+    (each result's ``total_steps`` says how many ran). ``eval_every`` = 0 turns the periodic
+    greedy evaluation off. ``db``: also store the training in this study store as group
+    ``group`` (``train --db``). ``save``: also save every seed's agent into ``save/seed<N>/``
+    (:func:`load_agent` reads one).
 
     Returns:
         One :class:`symreward.rl.results.TrainingResult` per seed, in seed order: learning curve
         (``episode_lengths``, ``episode_end_steps``), ``steps_to_threshold`` and the other
-        convergence metrics, ``final_mean_length``, ``eval_curve``.
+        convergence metrics, ``final_mean_length``, ``eval_curve`` (and ``params``, the final
+        weights, with ``save``).
 
     The arguments follow ``symreward train``'s rules (:mod:`symreward.arguments`): at most
     :data:`~symreward.arguments.MAX_SEEDS` seeds in [0, 2**63 - 1], ``steps`` in [one rollout,
@@ -169,39 +223,148 @@ def train(
         ValueError: unknown env, malformed or out-of-range seeds, a bad training parameter, a
             device this machine lacks, or a training that does not fit in memory; the message
             names the argument.
+        symreward.config.ConfigError: an unknown config key, a bad value or an unknown preset.
         symreward.expr.ExprError: the shaping expression does not parse.
+        symreward.store.StoreError: ``db`` is not a store this training can be added to.
     """
-    from symreward.arguments import (check_choice, check_clip, check_device, check_int,
-                                     check_str, eval_config, seed_list)
-    from symreward.commands.train import (check_train_memory, min_train_steps, resolve_shaping,
-                                          run_training)
-    from symreward.envs import resolve_env
+    from symreward.arguments import check_int, check_path, check_str, check_strings, seed_list
     from symreward.hyperparams import MAX_STEPS
 
-    algo = check_choice(algo, "algo", ("ppo", "dqn"))
-    env = check_str(env, "env")
+    options = _train_options(algo=algo, env=env, shaping_mode=shaping_mode,
+                             eval_every=eval_every, eval_episodes=eval_episodes, device=device,
+                             group=group, shaping_clip=shaping_clip)
     shaping = check_str(shaping, "shaping")
-    steps = check_int(steps, "steps", least=1, most=MAX_STEPS)
+    steps = check_int(steps, "steps", least=1, most=MAX_STEPS, optional=True)
     seeds_ = seed_list(seeds, "seeds")
-    shaping_mode = check_choice(shaping_mode, "shaping_mode", ("additive", "potential"))
+    db = check_path(db, "db", optional=True)
+    save = check_path(save, "save", optional=True)
+    request = _train_request(options=options, preset=check_str(preset, "preset", optional=True),
+                             config=check_path(config, "config", optional=True),
+                             overrides=check_strings(overrides, "overrides"), steps=steps)
+    return _run_train_request(request, shaping=shaping, seeds=seeds_, db=db, save=save)
+
+
+def _train_options(*, algo: Any, env: Any, shaping_mode: Any, eval_every: Any,
+                   eval_episodes: Any, device: Any, group: Any,
+                   shaping_clip: Any) -> dict[str, Any]:
+    """The config keys :func:`train`'s keywords set, each checked (in this order) with
+    ``symreward train``'s rules."""
+    from symreward.arguments import check_choice, check_clip, check_int, check_str
+
+    options = {
+        "training.algo": check_choice(algo, "algo", ("ppo", "dqn"), optional=True),
+        "env": check_str(env, "env", optional=True),
+        "training.shaping_mode": check_choice(shaping_mode, "shaping_mode",
+                                              ("additive", "potential"), optional=True),
+        "training.eval_every": check_int(eval_every, "eval_every", optional=True),
+        "training.eval_episodes": check_int(eval_episodes, "eval_episodes", optional=True),
+        "training.device": check_str(device, "device", optional=True),
+        "group": check_str(group, "group", optional=True),
+    }
     clip = check_clip(shaping_clip, "shaping_clip")
-    evaluation = eval_config(eval_every, eval_episodes)
-    device = check_device(device, "device")
+    options["training.shaping_clip"] = None if clip is None else list(clip)
+    return options
+
+
+def _train_request(*, options: dict[str, Any], preset: str | None, config: Path | None,
+                   overrides: Sequence[str], steps: int | None) -> dict[str, Any]:
+    """The resolved config of :func:`train` and what it trains, checked as the command line
+    checks it (errors name the keyword)."""
+    from symreward.arguments import check_device, eval_config
+    from symreward.config import ConfigError, named_by_option
+    from symreward.envs import resolve_env
+    from symreward.training import train_config
+
+    if options["env"] is not None:
+        try:
+            resolve_env(options["env"])
+        except ValueError as exc:
+            raise ValueError(f"env: {exc}") from None
     try:
-        resolve_env(env)
-    except ValueError as exc:
-        raise ValueError(f"env: {exc}") from None
+        cfg = train_config(path=config, overrides=overrides, options=options, preset=preset)
+    except ConfigError as exc:
+        raise ConfigError(exc.key, named_by_option(exc, options, overrides, _TRAIN_KEYWORDS),
+                          name_key=False, source=exc.source) from None
+    t = cfg.training
+    return {"cfg": cfg, "algo": t.algo, "env": cfg.env, "hyper": t.hyperparams,
+            "steps": t.final_steps if steps is None else steps,
+            "evaluation": eval_config(t.eval_every, t.eval_episodes),
+            "device": check_device(t.device, "device"),
+            "clip": tuple(t.shaping_clip) if t.shaping_clip else None}
+
+
+def _run_train_request(request: dict[str, Any], *, shaping: str, seeds: list[int],
+                       db: Path | None, save: Path | None) -> list[TrainingResult]:
+    from symreward.training import (check_train_memory, min_train_steps, resolve_shaping,
+                                    run_training, save_agents, store_run)
+
+    cfg, algo, env, hyper = request["cfg"], request["algo"], request["env"], request["hyper"]
     label, tree = resolve_shaping(shaping, env)
-    least = min_train_steps(algo, None, env)
-    if steps < least:
-        raise ValueError(f"steps: PPO needs at least {least} steps (one rollout), got {steps}")
-    check_train_memory(algo=algo, env=env, seeds=len(seeds_), steps=steps,
-                       eval_config=evaluation, knobs="seeds, steps"
-                       + (", eval_episodes" if evaluation else ""))
+    least = min_train_steps(algo, hyperparams=hyper)
+    if request["steps"] < least:
+        raise ValueError(f"steps: PPO needs at least {least} steps (one rollout), "
+                         f"got {request['steps']}")
+    evaluation = request["evaluation"]
+    check_train_memory(algo=algo, env=env, seeds=len(seeds), steps=request["steps"],
+                       eval_config=evaluation, hyperparams=hyper,
+                       knobs="seeds, steps" + (", eval_episodes" if evaluation else ""))
+    if db is not None:  # refuse a store the training cannot be added to, before training
+        from symreward.store import Store
+
+        if db.exists():
+            Store.open(db).close()
+        else:
+            Store.check_can_create(db)
     run = run_training(algo=algo, env=env, shaping_tree=tree, shaping_label=label,
-                       seeds=seeds_, steps=steps, device=device, shaping_clip=clip,
-                       shaping_mode=shaping_mode, eval_config=evaluation)
+                       seeds=seeds, steps=request["steps"], device=request["device"],
+                       shaping_clip=request["clip"], shaping_mode=cfg.training.shaping_mode,
+                       eval_config=evaluation, preset=cfg.preset or None, hyperparams=hyper,
+                       keep_params=save is not None)
+    if save is not None:
+        save_agents(run, save)
+    if db is not None:
+        store_run(run, db, cfg.group)
     return list(run.results)
+
+
+def load_agent(path: str | Path) -> Agent:
+    """The agent saved in ``path`` (a ``DIR/seed<N>`` folder of ``train --save DIR`` or
+    ``train(save=DIR)``): ``agent.predict(obs, deterministic=True)`` gives the action for a
+    gymnasium observation (see :class:`symreward.training.Agent`).
+
+    Raises:
+        TypeError: ``path`` is not a str or ``os.PathLike``.
+        symreward.training.AgentError: a missing or malformed saved agent (a ``ValueError``).
+    """
+    from symreward.arguments import check_path
+    from symreward.training import load_agent as _load_agent
+
+    return _load_agent(check_path(path, "path"))
+
+
+def evaluate(path: str | Path, *, env: str | None = None, episodes: int = 10, seed: int = 0,
+             deterministic: bool = True) -> dict[str, Any]:
+    """Run the saved agent at ``path`` for ``episodes`` unshaped episodes of ``env`` (None: the
+    one it was trained on) on gymnasium's environment (``symreward evaluate``); returns the
+    summary (mean and std of return and length, each episode's, and whether the mean measure
+    reaches the env's threshold).
+
+    Raises:
+        TypeError / ValueError: a bad argument (the message names it), an unknown env, or an
+            env whose observations or actions do not fit the agent.
+        symreward.training.AgentError: a missing or malformed saved agent.
+    """
+    from symreward.arguments import check_bool, check_int, check_str
+    from symreward.training import evaluate_agent
+    from symreward.training.evaluate import MAX_EVALUATION_EPISODES
+
+    agent = load_agent(path)
+    env = check_str(env, "env", optional=True)
+    episodes = check_int(episodes, "episodes", least=1, most=MAX_EVALUATION_EPISODES)
+    seed = check_int(seed, "seed", least=0, most=2**63 - 1)
+    check_bool(deterministic, "deterministic")
+    return evaluate_agent(agent, env=env, episodes=episodes, seed=seed,
+                          deterministic=deterministic).summary()
 
 
 def open_store(path: str | Path) -> Store:

@@ -72,7 +72,7 @@ def _env_probes(env: str) -> np.ndarray:
 
 
 def _env_of(env: Any) -> str:
-    from symreward.expr.pset import env_name
+    from symreward.envs.spec import env_name
 
     return env_name(env)
 
@@ -133,9 +133,10 @@ def canonical_key(tree: Any, *, n_vars: int = 4, division: str = "signed", env: 
     name = _env_of(env)
     if name == "CartPole":
         return key_from_values(evaluate_numpy(tree, probe_states(n_vars)), division=division)
+    from symreward.envs.spec import env_spec
     from symreward.expr.pset import gp_pset
 
-    values = evaluate_numpy(tree, probe_states(env=name), pset=gp_pset("signed", name))
+    values = evaluate_numpy(tree, probe_states(env=name), pset=gp_pset("signed", env_spec(name)))
     return key_from_values(values, division=division, env=name)
 
 

@@ -16,6 +16,7 @@ from symreward.commands.evolve import evolve, random_search
 from symreward.commands.experiment import experiment
 from symreward.commands.expr import expr
 from symreward.commands.train import train
+from symreward.commands.evaluate import evaluate
 from symreward.commands.bench import bench
 from symreward.commands.bench_backends import bench_backends
 from symreward.analysis.commands import analyze, inspect_cmd
@@ -70,6 +71,7 @@ main.add_command(random_search)
 main.add_command(expr)
 main.add_command(experiment)
 main.add_command(train)
+main.add_command(evaluate)
 main.add_command(bench)
 main.add_command(bench_backends)
 main.add_command(analyze)

@@ -159,6 +159,9 @@ class SearchConfig:
     rescore_seeds: int = field(default=10, metadata=rule(
         ">=1", "held-out agent seeds per re-scored tree (none used by the search)",
         most=MAX_FITNESS_SEEDS))
+    signal_check: bool = field(default=True, metadata=rule(
+        "", "before a new search on a sparse task, train no shaping and the manual baseline at "
+        "the fitness budget on 3 seeds; refuse if both score the floor (symreward.search.signal)"))
     reuse: str = field(
         default="store",
         metadata=rule("choice:store,run,off", "reuse results of equivalent trees across ..."),
@@ -285,6 +288,11 @@ class TrainingConfig:
     dqn: DQNHyperparams = field(default_factory=DQNHyperparams)
 
     @property
+    def hyperparams(self) -> PPOHyperparams | DQNHyperparams:
+        """The chosen algorithm's hyperparameters (``ppo`` or ``dqn``)."""
+        return getattr(self, self.algo)
+
+    @property
     def phase_steps(self) -> int:
         """Env steps per phase (per agent)."""
         if self.algo == "ppo":
@@ -368,7 +376,7 @@ duplicates; tens of seconds on a 2-core machine (12-36 s here, depending on the 
 
 EXECUTION_KEYS: frozenset[str] = frozenset(
     {"training.max_batch", "training.backend", "training.workers", "training.workers_force",
-     "training.ray_address", "tracking.tensorboard"}
+     "training.ray_address", "tracking.tensorboard", "search.signal_check"}
 )
 """Keys that change speed (or what is logged beside the store) only; ``--resume`` accepts a
 different value for them."""
@@ -927,24 +935,27 @@ def load_config(
     for one in layers:
         _merge(chosen, one)
     merged: dict[str, Any] = {}
-    _merge(merged, env_layer(str(chosen.get("env", RunConfig.env))))
+    algo = chosen.get("training", {}).get("algo", TrainingConfig.algo)
+    _merge(merged, env_layer(str(chosen.get("env", RunConfig.env)), algo=str(algo)))
     for one in layers:
         _merge(merged, one)
     return from_dict(merged)
 
 
-def env_layer(env: str) -> dict[str, Any]:
+def env_layer(env: str, *, algo: str | None = None) -> dict[str, Any]:
     """The nested config layer that choosing ``env`` applies right after the defaults: its
-    spec's training settings and, outside CartPole, its observation box as the fitness's
-    domain box (``{}`` for CartPole and for names no spec knows)."""
+    spec's training settings, its fitness budget for ``algo`` (the algorithm the other layers
+    choose; None: none; :attr:`symreward.envs.spec.EnvSpec.fitness_budgets`) and its
+    observation box as the fitness's domain box (``{}`` for names no spec knows). CartPole's
+    spec has no training settings or budgets and its box is the defaults' domain box, so its
+    layer changes nothing."""
     try:
         spec = _spec_of(env, stored=False)
     except ConfigError:  # from_dict names the unknown env
         return {}
-    if spec.is_cartpole:
-        return {}
     layer: dict[str, Any] = {}
-    for key, value in spec.training_layer.items():
+    budget = spec.fitness_budgets.get(algo, {}) if algo is not None else {}
+    for key, value in {**spec.training_layer, **budget}.items():
         _set_dotted(layer, key, list(value) if isinstance(value, tuple) else value)
     _set_dotted(layer, "fitness.domain_low", list(spec.obs_low))
     _set_dotted(layer, "fitness.domain_high", list(spec.obs_high))

@@ -56,7 +56,7 @@ def test_names_reach_the_spec_the_record_and_the_parser() -> None:
     assert base.variables == ("o0", "o1")  # the cached spec is left as it was
     assert env_spec(NAMED_ID).record() == {**base.record(), "variables": NAMES}
     assert cfg.env_spec.low == base.obs_low and cfg.fitness.domain_low == base.obs_low
-    pset = gp_pset("signed", env=cfg.env)
+    pset = gp_pset("signed", env=env_spec(cfg.env))
     assert str(parse_expr("pos * vel", pset)) == "mul(pos, vel)"
     with pytest.raises(ExprError, match=r"unknown name 'o0'.*variables .*: pos, vel"):
         parse_expr("o0 + 1", pset)

@@ -16,7 +16,9 @@ from click.testing import CliRunner
 from cli import main
 
 TINY = ["--set", "search.population=4", "--set", "search.generations=2",
-        "--set", "training.phases=2"]
+        "--set", "training.phases=2",
+        # 2 phases cannot reach the goal: the signal check would refuse (tests/test_search_signal.py)
+        "--set", "search.signal_check=false"]
 
 
 def invoke(*args: str):

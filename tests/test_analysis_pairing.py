@@ -195,7 +195,7 @@ def _report(db: Path, **options: object) -> dict:
 
 def test_trainings_on_shared_seeds_compare_paired_and_say_so(tmp_path: Path) -> None:
     from symreward.analysis.load import open_store
-    from symreward.analysis.report import training_measures
+    from symreward.analysis.measures import training_measures
 
     db = _training_store(tmp_path / "c.db")
     report = _report(db)

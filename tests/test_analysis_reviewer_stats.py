@@ -136,9 +136,9 @@ def test_an_unbounded_upper_end_capped_at_the_limit_is_bounded() -> None:
 
 
 def test_the_speedup_row_caps_its_ci_and_never_says_at_least_for_a_slowdown() -> None:
-    from symreward.analysis.exports import _speedup
+    from symreward.analysis.table_cells import speedup_cell as _speedup
     from symreward.analysis.latex import Column, _publication_cell
-    from symreward.analysis.report import _speedup_row
+    from symreward.analysis.training_comparisons import speedup_row as _speedup_row
 
     # base KM median 52,000 and new's floor 47,500: the metric shows at most 52/47.5 = 1.095;
     # new's median is 80,000: a slowdown of 0.65. A joint resample of seed 3 alone gives
@@ -164,9 +164,9 @@ def test_the_speedup_row_caps_its_ci_and_never_says_at_least_for_a_slowdown() ->
 
 
 def test_the_speedup_row_at_the_floor_says_at_least_the_estimate() -> None:
-    from symreward.analysis.exports import _speedup
+    from symreward.analysis.table_cells import speedup_cell as _speedup
     from symreward.analysis.latex import Bound
-    from symreward.analysis.report import _speedup_row
+    from symreward.analysis.training_comparisons import speedup_row as _speedup_row
 
     base = _frame([95000, 100000, 100000, 105000, 110000])
     new = _frame([47500] * 5)

@@ -30,6 +30,7 @@ def no_training(monkeypatch):
         raise AssertionError("a refused study must not build its evaluator")
 
     monkeypatch.setattr(train_cmd, "run_training", run_training)
+    monkeypatch.setattr("symreward.training.run_training", run_training)  # what the API calls
     monkeypatch.setattr("symreward.backends.make_evaluator", make_evaluator)
 
 

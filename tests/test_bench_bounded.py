@@ -16,7 +16,7 @@ import torch
 from click.testing import CliRunner
 
 from cli import main
-from symreward.rl import bench
+from symreward.bench import training as bench
 
 
 class _FakePool:

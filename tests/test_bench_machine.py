@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from cli import main
-from symreward.commands.bench import text_report
-from symreward.rl.bench_parallel import split_agents
+from symreward.bench.parallel import split_agents
+from symreward.bench.report import text_report
 
 TINY = ("--steps", "1024", "--repeats", "1", "--algo", "ppo", "--eval-agents", "0")
 
@@ -55,7 +55,7 @@ def test_json_carries_the_whole_machine_figure_as_numbers(spread):
 
 
 def test_json_carries_the_bf16_ceiling_only_where_bf16_was_timed(spread):
-    from symreward.rl.bench import bf16_gemm_hardware
+    from symreward.bench.training import bf16_gemm_hardware
 
     c = spread["ceiling"]
     assert spread["bf16"]["measured"] == bf16_gemm_hardware("cpu")[0]
@@ -120,7 +120,7 @@ def acrobot() -> dict[str, Any]:
 
 def test_env_rows_carry_cartpole_measured_in_the_same_run(acrobot):
     from symreward.native import kernels
-    from symreward.rl.bench import flops_per_step
+    from symreward.bench.training import flops_per_step
 
     assert acrobot["env"] == "Acrobot-v1"
     for algo in ("ppo", "dqn"):

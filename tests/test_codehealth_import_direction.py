@@ -19,9 +19,9 @@ ONE_WAY = [
     ("experiments/validity.py", "symreward.experiments.runner"),
     ("experiments/setup.py", "symreward.experiments.runner"),
     ("experiments/setup.py", "symreward.experiments.validity"),
-    ("rl/bench_parallel.py", "symreward.rl.bench"),
-    ("rl/bench_setup.py", "symreward.rl.bench"),
-    ("rl/bench_setup.py", "symreward.rl.bench_parallel"),
+    ("bench/parallel.py", "symreward.bench.training"),
+    ("bench/workload.py", "symreward.bench.training"),
+    ("bench/workload.py", "symreward.bench.parallel"),
 ]
 
 
@@ -46,8 +46,8 @@ def test_moved_names_are_the_same_objects_at_their_old_paths() -> None:
     import symreward.backends.jobs as jobs
     import symreward.experiments.runner as runner
     import symreward.experiments.setup as setup
-    import symreward.rl.bench as bench
-    import symreward.rl.bench_setup as bench_setup
+    import symreward.bench.training as bench
+    import symreward.bench.workload as workload
     import symreward.search as search
     import symreward.search.evaluation as evaluation
 
@@ -56,5 +56,5 @@ def test_moved_names_are_the_same_objects_at_their_old_paths() -> None:
     assert search.TrainJob is jobs.TrainJob
     assert runner.ExperimentContext is setup.ExperimentContext
     assert runner._search_config is setup.search_config
-    assert bench.bench_agents is bench_setup.bench_agents
-    assert bench.bench_config is bench_setup.bench_config
+    assert bench.bench_agents is workload.bench_agents
+    assert bench.bench_config is workload.bench_config

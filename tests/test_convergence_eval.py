@@ -138,7 +138,7 @@ def test_eval_config_is_checked_and_round_trips_through_a_dict() -> None:
 
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_bench_measures_the_evaluation_overhead_with_full_length_episodes(algo: str) -> None:
-    from symreward.rl.bench import eval_overhead
+    from symreward.bench.training import eval_overhead
 
     out = eval_overhead(algo, 2, 1024, repeats=1, eval_config=EvalConfig(every=512))
     assert out["env_steps_per_s_off"] > 0 and out["env_steps_per_s_on"] > 0

@@ -12,8 +12,11 @@ from click.testing import CliRunner
 
 from cli import main
 
+# 2 phases: every curve sits at the floor, which the signal check would refuse
+# (tests/test_search_signal.py); these tests check the search's wiring outside CartPole
 TINY_SEARCH = ["--set", "search.population=4", "--set", "search.generations=2",
-               "--set", "training.phases=2", "--backend", "inprocess"]
+               "--set", "training.phases=2", "--set", "search.signal_check=false",
+               "--backend", "inprocess"]
 
 
 def invoke(*args: str):

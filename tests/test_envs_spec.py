@@ -111,14 +111,15 @@ def test_manual_baselines() -> None:
     t1, t2 = rng.uniform(-np.pi, np.pi, (2, 500))
     states = np.stack([np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2),
                        rng.normal(size=500), rng.normal(size=500)], 1)
-    tree = parse_expr(ENV_SPECS["Acrobot-v1"].manual_shaping, gp_pset(env="Acrobot-v1"))
+    acrobot = ENV_SPECS["Acrobot-v1"]
+    tree = parse_expr(acrobot.manual_shaping, gp_pset(env=acrobot))
     height = -np.cos(t1) - np.cos(t1 + t2)
-    np.testing.assert_allclose(evaluate_numpy(tree, states, pset=gp_pset(env="Acrobot-v1")),
+    np.testing.assert_allclose(evaluate_numpy(tree, states, pset=gp_pset(env=acrobot)),
                                (height + 2) / 4, atol=1e-12)
     mc = ENV_SPECS["MountainCar-v0"]
     pos, vel = rng.uniform(-1.2, 0.6, 500), rng.uniform(-0.07, 0.07, 500)
-    tree = parse_expr(mc.manual_shaping, env=mc.name)
-    f = evaluate_numpy(tree, np.stack([pos, vel], 1), pset=gp_pset(env=mc.name))
+    tree = parse_expr(mc.manual_shaping, env=mc)
+    f = evaluate_numpy(tree, np.stack([pos, vel], 1), pset=gp_pset(env=mc))
     np.testing.assert_allclose(f, ((vel / 0.07) ** 2 + (pos + 1.2) / 1.8) / 2, atol=1e-12)
     assert f.min() >= 0.0 and f.max() <= 1.0
     for spec in ENV_SPECS.values():
@@ -137,28 +138,46 @@ def test_unknown_env_did_you_mean() -> None:
 def test_parse_error_names_the_envs_variables() -> None:
     with pytest.raises(ExprError, match=r"unknown name 'theta'.*variables \(of MountainCar-v0\): "
                                         r"position, velocity;"):
-        parse_expr("theta + 1", env="MountainCar-v0")
+        parse_expr("theta + 1", env=env_spec("MountainCar-v0"))
     with pytest.raises(ExprError, match=r"variables \(of Acrobot-v1\): cos1, sin1, cos2, sin2, "
                                         r"omega1, omega2"):
-        parse_expr("position", gp_pset(env="Acrobot-v1"))
+        parse_expr("position", gp_pset(env=env_spec("Acrobot-v1")))
     with pytest.raises(ExprError, match=r"unknown name 'position'.*variables: x, v, theta, omega"):
         parse_expr("position")
-    assert str(parse_expr("velocity * 2", env="MountainCar-v0")) == "mul(velocity, 2)"
+    assert str(parse_expr("velocity * 2", env=env_spec("MountainCar-v0"))) == "mul(velocity, 2)"
+
+
+def test_the_language_takes_a_spec_never_a_name() -> None:
+    """The expression language sits below the environments: it reads an environment's
+    variables from its spec, and refuses a name it would have to resolve."""
+    from symreward.envs.spec import env_name, manual_shaping
+    from symreward.expr.pset import reading_pset
+
+    for call in (lambda: gp_pset("signed", "MountainCar-v0"),
+                 lambda: reading_pset(env="MountainCar-v0"),
+                 lambda: parse_expr("velocity", env="MountainCar-v0")):
+        with pytest.raises(TypeError, match=r"env_spec\('MountainCar-v0'\)"):
+            call()
+    assert gp_pset("thesis", env=env_spec("HighGravity")) is gp_pset("thesis")  # CartPole's set
+    assert env_name("HighGravity") == "CartPole" and env_name(None) == "CartPole"
+    assert env_name(ENV_SPECS["Acrobot-v1"]) == "Acrobot-v1"
+    assert manual_shaping() == MANUAL_SHAPING
+    assert manual_shaping("MountainCar") == ENV_SPECS["MountainCar-v0"].manual_shaping
 
 
 def test_division_option_kept_for_other_envs() -> None:
     from symreward.expr.pset import pset_primitives
 
-    assert "adiv" in pset_primitives(gp_pset("thesis", env="Acrobot-v1"))
-    assert "adiv" not in pset_primitives(gp_pset("signed", env="Acrobot-v1"))
-    tree = parse_expr("adiv(position, velocity)", gp_pset("thesis", env="MountainCar-v0"))
+    assert "adiv" in pset_primitives(gp_pset("thesis", env=ENV_SPECS["Acrobot-v1"]))
+    assert "adiv" not in pset_primitives(gp_pset("signed", env=ENV_SPECS["Acrobot-v1"]))
+    tree = parse_expr("adiv(position, velocity)", gp_pset("thesis", env=ENV_SPECS["MountainCar-v0"]))
     assert canonical_key(tree, division="thesis", env="MountainCar-v0").startswith(
         "sem1-adiv@MountainCar-v0:")
 
 
 def test_keys_and_fingerprints_differ_across_envs() -> None:
     const = {name: canonical_key(parse_expr("add(0.25, 0.5)", env=None if name == "CartPole"
-                                            else name), env=name) for name in ENV_SPECS}
+                                            else ENV_SPECS[name]), env=name) for name in ENV_SPECS}
     assert const["CartPole"] == canonical_key(parse_expr("add(0.25, 0.5)"))  # CartPole as before
     assert len(set(const.values())) == 3
     assert const["MountainCar-v0"].startswith("sem1@MountainCar-v0:")
@@ -262,7 +281,7 @@ def test_training_measures_the_return(algo: str, name: str) -> None:
     hyper = getattr(load_config(options={"env": name, "training.algo": algo},
                                 overrides=[f"training.{algo}.hidden=[16,16]", *small]).training, algo)
     rl = build_rl_config(algo, hyper, total_timesteps=2048 if algo == "ppo" else 1100)
-    tree = parse_expr(spec.manual_shaping, env=name)
+    tree = parse_expr(spec.manual_shaping, env=spec)
     res = train_population(algo, [AgentSpec(0, env=spec.make_params()),
                                   AgentSpec(1, Shaping(tree), env=spec.make_params())], config=rl)
     for r in res:

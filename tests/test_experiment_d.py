@@ -53,7 +53,9 @@ def _fake_train(agents_seen: list):
 
 
 def _ctx(db, seen=None, **kw):
-    kw.setdefault("overrides", ("training.phases=4",))
+    # 4 phases are far too short to reach MountainCar's flag: the signal check would refuse
+    # (tests/test_search_signal.py); these tests check the design's wiring at a tiny size
+    kw.setdefault("overrides", ("training.phases=4", "search.signal_check=false"))
     return ExperimentContext(
         db=db, train=_fake_train([] if seen is None else seen),
         make_evaluator=lambda cfg: EnvSyntheticEvaluator(
@@ -99,12 +101,14 @@ def test_d_plans_one_evolution_and_one_random_search_per_env_and_algo_with_equal
     seeds = [seed for s in stages for seed in s.seeds]
     assert seeds == list(range(242, 242 + 80))
     assert max(x for s in search_stages(load_experiment("B")) for x in s.seeds) == 241
-    # the fitness run: the same length for PPO and DQN of one env, with the env's Zoo layer
-    for env, steps in (("MountainCar-v0", 25_600), ("Acrobot-v1", 24_576)):
-        cfgs = [load_config(options=s.settings) for s in stages if s.settings["env"] == env]
-        assert {c.training.total_timesteps for c in cfgs} == {steps}
-        assert {c.env for c in cfgs} == {env}
-        assert all(c.training.ppo.num_envs == 16 for c in cfgs)  # the Zoo's n_envs
+    # the fitness run: each env's measured budget per algorithm (symreward.envs.builtin), with
+    # the env's Zoo layer
+    budget = {("MountainCar-v0", "ppo"): 25_600, ("MountainCar-v0", "dqn"): 32_768,
+              ("Acrobot-v1", "ppo"): 65_536, ("Acrobot-v1", "dqn"): 24_576}
+    for s in stages:
+        c = load_config(options=s.settings)
+        assert c.training.total_timesteps == budget[(c.env, c.training.algo)], s.group
+        assert c.training.ppo.num_envs == 16  # the Zoo's n_envs
     groups = planned_groups(d)
     assert [g for k, g in groups if k == "train"] == [f"D/{e}/{a}/{arm}" for e, a in CELLS
                                                       for arm in ARMS]

@@ -188,11 +188,12 @@ def test_extra_build_flags_are_checked_and_get_a_library_of_their_own(monkeypatc
 
 
 @pytest.mark.parametrize(("cpu_flags", "extras"), [
-    ("flags : fpu sse2 avx2 fma", ()),  # AMD Zen 3: no AVX-512, no AMX
-    ("flags : avx2 avx512f avx512bw", ("-mprefer-vector-width=512",)),
-    ("flags : avx512f amx_tile amx_bf16 amx_int8",
-     ("-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")),
-    ("flags : avx512f amx_tile", ("-mprefer-vector-width=512",)),  # tiles without bf16: unused
+    # -mno-recip on every x86 CPU: exact vector sqrt (tests/test_native_denormals.py)
+    ("flags : fpu sse2 avx2 fma", ("-mno-recip",)),  # AMD Zen 3: no AVX-512, no AMX
+    ("flags : sse2 avx2 avx512f avx512bw", ("-mno-recip", "-mprefer-vector-width=512")),
+    ("flags : sse2 avx512f amx_tile amx_bf16 amx_int8",
+     ("-mno-recip", "-mprefer-vector-width=512", "-mamx-tile", "-mamx-bf16")),
+    ("flags : sse2 avx512f amx_tile", ("-mno-recip", "-mprefer-vector-width=512")),  # no bf16
     ("Features : fp asimd", ()),  # aarch64
 ])
 def test_x86_extras_follow_the_cpu(cpu_flags, extras) -> None:

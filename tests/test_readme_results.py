@@ -1,11 +1,17 @@
-"""Every number the README's Results section quotes is one that ``artifacts/results_table.py``
-prints from the committed summaries, so the README cannot drift from the exported results.
+"""Every result number the docs quote is one that ``artifacts/results_table.py`` prints from the
+committed summaries, so neither the README nor the results page can drift from the exported
+results.
 
-Checked: the prose and every table cell of the Results section (up to the next ``## ``
-heading), except the first column of its tables, which quotes the thesis's claims, and code
+Checked, wherever the results now live:
+
+* ``docs/results.md``: the whole page (its prose, every table cell, experiment D);
+* ``README.md``: the headline table's section (``## Results`` up to the next ``## `` heading).
+
+Left out: heading lines, the first column of every table (it quotes the thesis's claims), code
 spans (commands such as ``--scale 0.02``, file names, expressions as the user types them; the
-expressions a result names are checked where they appear outside backticks). Numbers are
-compared as values (``47,500`` = ``47500``, ``0.50`` = ``0.5``, ``265k`` = ``265000``).
+expressions a result names are checked where they appear outside backticks) and the link
+targets of Markdown links. Numbers are compared as values (``47,500`` = ``47500``, ``0.50`` =
+``0.5``, ``265k`` = ``265000``).
 """
 
 from __future__ import annotations
@@ -15,13 +21,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+RESULTS = ROOT / "docs" / "results.md"
 SECTION = "## Results"
 #: A number not glued to a word, a dot or a dash before it (so ``A12``, ``trailing-100``,
 #: ``42-61``'s second half and ``v0`` are not numbers), with optional thousands commas,
 #: decimals, exponent and a k/M suffix.
 NUMBER = re.compile(r"(?<![\w.\-/])-?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?(?:[kM](?![a-zA-Z]))?")
-#: What the section may say that is not a result: the CI level and the metric names' sizes.
+#: What the pages may say that is not a result: the CI level and the metric names' sizes.
 NOT_RESULTS = {95.0}
 
 
@@ -41,11 +51,14 @@ def numbers(text: str) -> set[float]:
     return out
 
 
-def _quoted_text(section: str) -> str:
-    """The section without its heading line, its code spans and each table's first column."""
-    section = re.sub(r"`[^`]*`", " ", section)
+def _quoted_text(page: str) -> str:
+    """``page`` without its headings, code spans, link targets and each table's first column."""
+    page = re.sub(r"`[^`]*`", " ", page)
+    page = re.sub(r"\]\([^)]*\)", "] ", page)
     kept = []
-    for line in section.splitlines()[1:]:
+    for line in page.splitlines():
+        if line.startswith("#"):
+            continue
         if line.startswith("|"):
             cells = line.strip().strip("|").split("|")
             kept.append(" | ".join(cells[1:]))
@@ -54,21 +67,62 @@ def _quoted_text(section: str) -> str:
     return "\n".join(kept)
 
 
+@pytest.fixture(scope="module")
+def printed() -> set[float]:
+    out = subprocess.run([sys.executable, str(ROOT / "artifacts" / "results_table.py")],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    return numbers(out)
+
+
+def _pages() -> dict[str, str]:
+    return {"docs/results.md": RESULTS.read_text(encoding="utf-8"),
+            "README.md Results": _section(README.read_text(encoding="utf-8"))}
+
+
 def test_numbers_helper_reads_values() -> None:
     assert numbers("47,500 steps, p = 0.50, 265k, 1.4e-05, A12 0.90, trailing-100") == {
         47500.0, 0.5, 265000.0, 1.4e-05, 0.9}
 
 
-def test_every_results_number_is_printed_by_results_table() -> None:
-    readme = (ROOT / "README.md").read_text()
-    quoted = numbers(_quoted_text(_section(readme))) - NOT_RESULTS
-    printed = subprocess.run([sys.executable, str(ROOT / "artifacts" / "results_table.py")],
-                             capture_output=True, text=True, check=True, cwd=ROOT).stdout
-    missing = sorted(quoted - numbers(printed))
-    assert not missing, f"README Results numbers not printed by results_table.py: {missing}"
+def test_quoted_text_leaves_out_only_what_is_not_a_result() -> None:
+    page = ("# Heading 2026\n| claim 20x | ours 0.918x | verdict |\n"
+            "see `--scale 0.02` and [the log](log.md#run-7), 1.09x\n")
+    assert numbers(_quoted_text(page)) == {0.918, 1.09}
 
 
-def test_results_section_is_from_todays_trainers() -> None:
-    section = _section((ROOT / "README.md").read_text())
-    assert "fp32 torch implementation" not in section
-    assert "predate" not in section.lower()
+@pytest.mark.parametrize("name", list(_pages()))
+def test_every_results_number_is_printed_by_results_table(name: str,
+                                                          printed: set[float]) -> None:
+    quoted = numbers(_quoted_text(_pages()[name])) - NOT_RESULTS
+    assert len(quoted) >= (200 if name.startswith("docs") else 40), f"{name} lost its numbers"
+    missing = sorted(quoted - printed)
+    assert not missing, f"{name} quotes numbers results_table.py does not print: {missing}"
+
+
+def test_the_check_fails_on_a_number_nobody_printed(printed: set[float]) -> None:
+    """The check can fail: a figure results_table.py never prints is caught in either place."""
+    for text in _pages().values():
+        planted = text.replace("0.918x", "0.917x", 1) if "0.918x" in text else text + "\n 0.917x"
+        assert 0.917 in numbers(_quoted_text(planted)) - printed
+
+
+def test_results_are_from_todays_trainers() -> None:
+    for name, text in _pages().items():
+        assert "fp32 torch implementation" not in text, name
+        assert "predate" not in text.lower(), name
+
+
+def test_the_readme_headline_table_is_the_results_verdicts() -> None:
+    """The README's headline table has the claim, our figure and a verdict per row, and each
+    of its verdicts is one the results page gives."""
+    rows = [ln for ln in _section(README.read_text(encoding="utf-8")).splitlines()
+            if ln.startswith("|")]
+    assert rows[0].strip("|").split("|")[0].strip() == "thesis claim"
+    body = rows[2:]
+    assert len(body) >= 8
+    results = RESULTS.read_text(encoding="utf-8")
+    for row in body:
+        cells = [c.strip() for c in row.strip().strip("|").split("|")]
+        assert len(cells) == 3, row
+        for verdict in re.findall(r"\*\*([^*]+)\*\*", cells[2]):
+            assert f"**{verdict}**" in results, f"verdict {verdict!r} is not the results page's"

@@ -1,4 +1,6 @@
-"""The README table "Where the thesis is silent or inconsistent, and what we chose" quotes the code.
+"""The table "Where the thesis is silent or inconsistent, and what we chose" quotes the code.
+
+The table lives in ``docs/guide/thesis-choices.md`` (it moved there from the README).
 
 Every backticked ``key = value`` in the table's "default" and "`thesis` preset" columns is read
 (TOML values) and compared with what the code holds:
@@ -31,8 +33,8 @@ from symreward.config import flatten, load_config, parse_set, to_dict
 from symreward.experiments.definitions import load_experiment
 from symreward.presets import PRESETS
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-HEADING = "## Where the thesis is silent or inconsistent, and what we chose"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "guide" / "thesis-choices.md"
+HEADING = "# Where the thesis is silent or inconsistent, and what we chose"
 COLUMNS = ("item", "the thesis", "default", "`thesis` preset", "why")
 SPAN = re.compile(r"`([^`]+)`")
 ASSIGNMENT = re.compile(r"^(?:(?P<exp>[A-Z][A-Z0-9]*): )?(?P<key>[A-Za-z_][\w.]*) = (?P<value>.+)$")
@@ -40,8 +42,8 @@ ASSIGNMENT = re.compile(r"^(?:(?P<exp>[A-Z][A-Z0-9]*): )?(?P<key>[A-Za-z_][\w.]*
 
 def _rows() -> list[dict[str, str]]:
     """The table's body rows as ``{column: cell text}``."""
-    text = README.read_text(encoding="utf-8")
-    assert text.count(HEADING) == 1, "the README has the section once"
+    text = PAGE.read_text(encoding="utf-8")
+    assert text.count(HEADING) == 1, "the page has the table's heading once"
     section = text.split(HEADING, 1)[1].split("\n## ", 1)[0]
     lines = [ln.strip() for ln in section.splitlines() if ln.strip().startswith("|")]
     header = [c.strip() for c in lines[0].strip("|").split("|")]

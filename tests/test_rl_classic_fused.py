@@ -49,7 +49,7 @@ def _agents(name: str) -> list[AgentSpec]:
     spec = ENV_SPECS[name]
     other = (MountainCarParams(goal_position=-0.45) if name == "MountainCar-v0"
              else AcrobotParams(gravity=1.0, dt=0.4))
-    manual = Shaping(tree=parse_expr(spec.manual_shaping, env=name))
+    manual = Shaping(tree=parse_expr(spec.manual_shaping, env=spec))
     return [AgentSpec(seed=1, env=spec.make_params()), AgentSpec(seed=2, env=other),
             AgentSpec(seed=3, shaping=manual, env=spec.make_params())]
 

@@ -32,7 +32,7 @@ needs_kernels = pytest.mark.skipif(kernels() is None, reason="fused kernels not 
 def _agents(name: str) -> list[AgentSpec]:
     spec = ENV_SPECS[name]
     p = spec.make_params()
-    tree = parse_expr(spec.manual_shaping, env=name)
+    tree = parse_expr(spec.manual_shaping, env=spec)
     return [AgentSpec(seed=1, env=p), AgentSpec(seed=2, shaping=Shaping(tree=tree), env=p),
             AgentSpec(seed=3, env=p)]
 

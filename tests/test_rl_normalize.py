@@ -207,7 +207,7 @@ def test_against_sb3s_own_vecnormalize_where_installed() -> None:
 def _agents(name: str) -> list[AgentSpec]:
     """Unshaped, additive manual shaping and the manual shaping as a potential."""
     spec = ENV_SPECS[name]
-    tree = parse_expr(spec.manual_shaping, env=name)
+    tree = parse_expr(spec.manual_shaping, env=spec)
     p = spec.make_params()
     return [AgentSpec(seed=1, env=p), AgentSpec(seed=2, shaping=Shaping(tree=tree), env=p),
             AgentSpec(seed=3, shaping=Shaping(tree=tree, mode="potential"), env=p)]

@@ -1,7 +1,9 @@
-"""The SQLite store: schema contract, WAL, transactions, reuse lookups (symreward.store)."""
+"""The SQLite store: the schema contract (symreward.schema), WAL, transactions, reuse lookups
+(symreward.store)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 from types import SimpleNamespace
@@ -9,21 +11,31 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from symreward import schema
+from symreward.analysis import load
 from symreward.store import EvaluationRecord, Store, StoreError
 
-CONTRACT = {
-    "meta": ["key", "value"],
-    "runs": ["run_id", "kind", "group_label", "algo", "env", "seed", "config_json",
-             "versions_json", "git_sha", "status", "created_at", "finished_at"],
-    "evaluations": ["eval_id", "run_id", "generation", "idx", "parent_ids", "operator", "expr",
-                    "canonical_key", "size", "depth", "train_seed", "curve_json",
-                    "components_json", "fitness", "wall_time_s", "trained", "reused_from"],
-    "generations": ["run_id", "generation", "members_json", "stats_json"],
-    "checkpoints": ["run_id", "generation", "state_json"],
-    "trainings": ["training_id", "run_id", "algo", "env", "shaping", "seed", "total_steps",
-                  "episode_end_steps_json", "episode_lengths_json", "episode_returns_json",
-                  "metrics_json", "steps_to_threshold", "final_mean_length"],
-}
+#: sha256 of the statements a new store is created with. SQLite keeps each in sqlite_master
+#: verbatim, so a change to this text (even of its line breaks) makes new stores differ from the
+#: existing ones of schema version 1: change it only with a new schema version.
+CREATE_SQL_SHA256 = "1f740df3daa85c328ecca45596836c9cb07294129fcb5cd36b39734df1691616"
+
+
+def schema_differences(conn: sqlite3.Connection) -> list[str]:
+    """How the tables and indexes of the store behind ``conn`` differ from what
+    :mod:`symreward.schema` declares (columns in order, with their types and NOT NULL; every
+    index): one line per table or index, none where the store holds the contract."""
+    out = []
+    for table in schema.TABLES.values():
+        have = [(r[1], r[2], bool(r[3])) for r in conn.execute(f"PRAGMA table_info({table.name})")]
+        want = [(c.name, c.sql_type, "NOT NULL" in c.constraints) for c in table.columns]
+        if have != want:
+            out.append(f"{table.name}: holds {have}, declared {want}")
+    indexes = dict(conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'index'"))
+    for index in schema.INDEXES:
+        if indexes.get(index.name) != index.sql():
+            out.append(f"index {index.name}: holds {indexes.get(index.name)!r}")
+    return out
 
 
 def _record(idx: int, key: str, fitness: float, **kw) -> EvaluationRecord:
@@ -50,12 +62,41 @@ def _run(store: Store, fingerprint: str = "fp", seed: int = 42) -> int:
 
 def test_schema_holds_the_contract_columns_and_meta(store) -> None:
     conn = sqlite3.connect(store.path)
-    for table, columns in CONTRACT.items():
-        have = [r[1] for r in conn.execute(f"PRAGMA table_info({table})")]
-        assert have[: len(columns)] == columns, table
+    assert schema_differences(conn) == []
     meta = dict(conn.execute("SELECT key, value FROM meta"))
     assert meta["app"] == "symreward" and meta["schema_version"] == "1"
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_a_new_store_keeps_the_create_statements_as_first_written(store) -> None:
+    assert hashlib.sha256(schema.create_sql().encode()).hexdigest() == CREATE_SQL_SHA256
+    stored = [sql for (sql,) in sqlite3.connect(store.path).execute(
+        "SELECT sql FROM sqlite_master WHERE sql IS NOT NULL ORDER BY rowid")]
+    on_open = [i.sql() for i in schema.INDEXES if i.on_open]
+    assert stored == [*schema.create_statements(), *on_open]
+
+
+@pytest.mark.parametrize("change, named", [
+    ("ALTER TABLE runs RENAME COLUMN git_sha TO sha", "runs"),
+    ("ALTER TABLE trainings DROP COLUMN eval_json", "trainings"),
+    ("DROP INDEX runs_by_group", "index runs_by_group"),
+])
+def test_a_store_off_the_contract_is_named(store, change: str, named: str) -> None:
+    conn = sqlite3.connect(store.path)
+    conn.execute(change)
+    differences = schema_differences(conn)
+    assert len(differences) == 1 and differences[0].startswith(f"{named}:"), differences
+
+
+def test_the_declared_kinds_are_the_ones_the_analysis_checks() -> None:
+    assert set(load._EXPECTED) == schema.KINDS
+    for table in schema.TABLES.values():
+        for col in table.columns:
+            assert col.kind is None or col.kind in schema.KINDS, (table.name, col.name)
+            if col.kind is not None:  # a kind allows NULL where the column does
+                assert col.kind.endswith("?") == col.nullable, (table.name, col.name)
+            assert not col.added or col.nullable, (table.name, col.name)  # ADD COLUMN needs it
+    assert dict(load.CHECKED_IN_SQL["evaluations"]) == {"curve_json": "curve"}
 
 
 def test_run_records_versions_and_config(store) -> None:

@@ -1,6 +1,6 @@
 """Where a generation's candidates train: one config key, ``training.backend``.
 
-Every backend is an :class:`~symreward.search.evaluation.Evaluator`: the search hands it the
+Every backend is an :class:`~symreward.backends.jobs.Evaluator`: the search hands it the
 generation's jobs (trees and seeds) and gets one result per job back, in order.
 
 * ``inprocess``: :class:`~symreward.backends.inprocess.TrainingEvaluator`, batches of
@@ -137,7 +137,7 @@ def make_evaluator(cfg: Any, *, start: bool = True) -> Any:
     """The evaluator ``cfg.training.backend`` names, configured from ``cfg`` (a
     :class:`symreward.config.RunConfig`). With ``start``, worker processes are started or Ray is
     joined now, so a bad address fails before anything is stored. Call ``close()`` on the
-    result when done (every :class:`~symreward.search.evaluation.Evaluator` has one).
+    result when done (every :class:`~symreward.backends.jobs.Evaluator` has one).
 
     Raises:
         BackendError: unknown backend, ray missing, or Ray unreachable.

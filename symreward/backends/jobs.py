@@ -1,16 +1,25 @@
-"""What every backend trains: a job (:class:`TrainJob`) and the training settings a
-:class:`symreward.config.RunConfig` gives it (:func:`rl_config_of`, :func:`shaping_clip_of`).
+"""What every backend trains and returns: a job (:class:`TrainJob`), the training settings a
+:class:`symreward.config.RunConfig` gives it (:func:`rl_config_of`, :func:`shaping_clip_of`),
+and the protocols of a backend (:class:`Evaluator`) and of its results (:class:`CurveSource`).
 
-Every backend builds its training from these, so they sit below both the backends and the
+The search hands an evaluator one batch per generation, the candidates that need training (after
+deduplication), and gets one learning-curve source per candidate back. An evaluator must return
+for job ``k`` a result that depends only on ``jobs[k]`` and the evaluator's own settings, never
+on the batch's size or the other jobs; that makes a resumed run equal an uninterrupted one.
+
+Every backend builds its training from these, so they sit in the backends' layer, below the
 search (:mod:`symreward.search.evaluation` re-exports them).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
-__all__ = ["TrainJob", "rl_config_of", "shaping_clip_of"]
+import numpy as np
+
+__all__ = ["TrainJob", "CurveSource", "Evaluator", "rl_config_of", "shaping_clip_of"]
 
 
 @dataclass(frozen=True)
@@ -19,6 +28,25 @@ class TrainJob:
 
     tree: Any
     seed: int
+
+
+class CurveSource(Protocol):
+    """What the fitness needs from a training result (``symreward.rl.TrainingResult`` is one).
+    ``episode_end_steps`` (E,) int64, ``episode_lengths`` (E,) int64 unshaped; results may also
+    carry ``shaping_mean`` / ``shaping_std`` (the shaping term's statistics, None: unknown)."""
+
+    episode_end_steps: np.ndarray
+    episode_lengths: np.ndarray
+
+
+class Evaluator(Protocol):
+    """Trains a batch of candidates; ``train(jobs)[k]`` belongs to ``jobs[k]``. ``close()``
+    releases what it holds (worker processes, a Ray connection); the search's callers call it
+    once when the study ends, also on errors."""
+
+    def train(self, jobs: Sequence[TrainJob]) -> Sequence[CurveSource]: ...
+
+    def close(self) -> None: ...
 
 
 def shaping_clip_of(cfg: Any) -> tuple[float, float] | None:
@@ -47,5 +75,4 @@ def rl_config_of(cfg: Any, *, total_timesteps: int | None = None) -> Any:
     horizon = t.final_steps if cfg.fitness.schedule == "final" else None
     if horizon is not None and horizon <= steps:
         horizon = None  # the run is the whole final training (or longer): its own schedule
-    hyper = t.ppo if t.algo == "ppo" else t.dqn
-    return build_rl_config(t.algo, hyper, total_timesteps=steps, schedule_timesteps=horizon)
+    return build_rl_config(t.algo, t.hyperparams, total_timesteps=steps, schedule_timesteps=horizon)

@@ -45,7 +45,7 @@ class EvalResult:
     """One agent's training outcome as the driver receives it from a worker.
 
     ``episode_end_steps`` (E,) int64 and ``episode_lengths`` (E,) int64 (unshaped) are what the
-    fitness reads (a :class:`symreward.search.evaluation.CurveSource`); ``episode_returns`` (E,)
+    fitness reads (a :class:`symreward.backends.jobs.CurveSource`); ``episode_returns`` (E,)
     float64 unshaped; ``shaping_mean`` / ``shaping_std`` the shaping term's statistics (None:
     not recorded).
     """
@@ -75,24 +75,25 @@ def rl_spec(evaluator: Any) -> dict[str, Any]:
         "mode": getattr(evaluator, "mode", "additive"),
         "device": evaluator.device,
     }
-    env = spec_of_params(evaluator.env_params)
-    if not env.is_cartpole:  # CartPole's tasks stay what they were: no name means CartPole
-        spec["env_name"] = env.name
+    name = spec_of_params(evaluator.env_params).stored_name()
+    if name is not None:  # the legacy default's (CartPole's) tasks name none, as they always did
+        spec["env_name"] = name
     return spec
 
 
 def task_env(spec: dict[str, Any]) -> Any:
     """The :class:`symreward.envs.spec.EnvSpec` a batch task's ``spec`` trains (its
-    ``env_name``; absent: CartPole).
+    ``env_name``; absent: the legacy default, CartPole, :func:`symreward.envs.spec.
+    unnamed_env_spec`).
 
     Raises:
         ValueError: an ``env_name`` that names no built-in environment.
     """
-    from symreward.envs.spec import CARTPOLE, ENV_SPECS
+    from symreward.envs.spec import ENV_SPECS, unnamed_env_spec
 
     name = spec.get("env_name")
     if name is None:
-        return CARTPOLE
+        return unnamed_env_spec()
     if not isinstance(name, str) or name not in ENV_SPECS:
         raise ValueError(f"unknown env_name {name!r} in batch task (known: "
                          f"{', '.join(ENV_SPECS)})")
@@ -100,7 +101,7 @@ def task_env(spec: dict[str, Any]) -> Any:
 
 
 def synthetic_spec(*, phase_steps: int, n_phases: int, delay_s: float = 0.0) -> dict[str, Any]:
-    """The spec of :class:`symreward.search.evaluation.SyntheticEvaluator` (no training)."""
+    """The spec of :class:`symreward.backends.synthetic.SyntheticEvaluator` (no training)."""
     return {"trainer": "synthetic", "phase_steps": int(phase_steps), "n_phases": int(n_phases),
             "delay_s": float(delay_s)}
 
@@ -207,7 +208,7 @@ def split_batches(n_jobs: int, *, workers: int, max_batch: int) -> list[range]:
 def batch_tasks(
     spec: dict[str, Any], jobs: Sequence[Any], *, workers: int, max_batch: int
 ) -> tuple[list[range], list[str]]:
-    """Split ``jobs`` (:class:`symreward.search.evaluation.TrainJob`) with
+    """Split ``jobs`` (:class:`symreward.backends.jobs.TrainJob`) with
     :func:`split_batches` and encode one task per batch (trees as prefix strings)."""
     from symreward.expr import to_prefix
 

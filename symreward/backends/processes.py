@@ -62,7 +62,7 @@ def spawnable_main() -> Iterator[None]:
 
 
 class ProcessEvaluator:
-    """An :class:`~symreward.search.evaluation.Evaluator` over ``workers`` local processes.
+    """An :class:`~symreward.backends.jobs.Evaluator` over ``workers`` local processes.
 
     Args:
         spec: the training spec (:func:`~symreward.backends.payload.rl_spec` or
@@ -120,7 +120,7 @@ class ProcessEvaluator:
             raise BackendError("local worker processes died while starting") from None
 
     def train(self, jobs: Sequence[Any]) -> list[EvalResult]:
-        """Results in job order; see :class:`~symreward.search.evaluation.Evaluator`.
+        """Results in job order; see :class:`~symreward.backends.jobs.Evaluator`.
 
         Raises:
             BackendError: workers kept dying (more than ``max_retries`` broken pools).

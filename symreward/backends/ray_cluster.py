@@ -87,7 +87,7 @@ def check_address(address: str) -> None:
 
 
 class RayEvaluator:
-    """An :class:`~symreward.search.evaluation.Evaluator` that runs batches as Ray tasks.
+    """An :class:`~symreward.backends.jobs.Evaluator` that runs batches as Ray tasks.
 
     Args:
         spec: the training spec (see :mod:`symreward.backends.payload`).
@@ -153,7 +153,7 @@ class RayEvaluator:
         return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def train(self, jobs: Sequence[Any]) -> list[EvalResult]:
-        """Results in job order; see :class:`~symreward.search.evaluation.Evaluator`.
+        """Results in job order; see :class:`~symreward.backends.jobs.Evaluator`.
 
         Raises:
             BackendError: a task's worker died more than ``max_retries`` times.

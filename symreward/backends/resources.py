@@ -129,14 +129,14 @@ def _mlp_params(hidden: tuple[int, ...], outputs: int, inputs: int = OBS_DIM) ->
 
 
 def _env_sizes(env: Any) -> tuple[int, int]:
-    """(observation size, action count) of environment name ``env`` (CartPole's where the name
-    is unknown: the preflight reports that)."""
-    from symreward.envs.spec import CARTPOLE, env_spec
+    """(observation size, action count) of environment name ``env`` (the default
+    environment's, CartPole's, where the name is unknown: the preflight reports that)."""
+    from symreward.envs.spec import env_spec, unnamed_env_spec
 
     try:
         spec = env_spec(env)
     except ValueError:
-        spec = CARTPOLE
+        spec = unnamed_env_spec()
     return spec.obs_dim, spec.num_actions
 
 

@@ -75,18 +75,18 @@ def train_batch(payload: str) -> str:
     """
     from symreward.backends.payload import task_env
     from symreward.expr import parse_expr, reading_pset
-    from symreward.search.evaluation import TrainJob
+    from symreward.backends.jobs import TrainJob
 
     spec, jobs = decode_task(payload)
     env = task_env(spec)
     # both divisions: the run's GP set decided which one its trees use
-    pset = reading_pset() if env.is_cartpole else reading_pset(env=env)
+    pset = reading_pset(env=env)
     train_jobs = [TrainJob(parse_expr(prefix, pset), seed) for prefix, seed in jobs]
     trainer = spec.get("trainer")
     if trainer == "rl":
         results = _train_rl(spec, train_jobs, env)
     elif trainer == "synthetic":
-        from symreward.search.evaluation import SyntheticEvaluator
+        from symreward.backends.synthetic import SyntheticEvaluator
 
         results = SyntheticEvaluator(
             phase_steps=int(spec["phase_steps"]), n_phases=int(spec["n_phases"]),

@@ -1,10 +1,10 @@
-"""``symreward bench-backends``: evaluations per hour of one generation on each backend."""
+"""``symreward bench-backends``: evaluations per hour of one generation on each backend. The
+measuring and the report are :mod:`symreward.bench.backends` and :mod:`symreward.bench.report`;
+this module is the command line's front."""
 
 from __future__ import annotations
 
 import json
-import os
-import statistics
 
 import click
 
@@ -36,19 +36,11 @@ def bench_backends(backends: tuple[str, ...], candidates: int, phases: int, work
     and worker startup are shown apart). Also checks that every backend trains every agent
     exactly like in-process.
     """
-    from symreward.backends import BackendError, usable_cpus
-    from symreward.backends.bench import measure_backends
+    from symreward.backends import BackendError
+    from symreward.bench.backends import choose_backends, measure_backends
+    from symreward.bench.report import backends_lines, backends_record
 
-    chosen = list(dict.fromkeys(backends or _ALL))
-    skipped = {}
-    if not backends and "ray" in chosen:
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            chosen.remove("ray")
-            skipped["ray"] = "not installed (pip install 'symreward[ray]')"
-    if "inprocess" not in chosen:
-        chosen.insert(0, "inprocess")  # the reference the others are checked against
+    chosen, skipped = choose_backends(backends)
     import torch
 
     torch.set_num_threads(1)
@@ -59,33 +51,10 @@ def bench_backends(backends: tuple[str, ...], candidates: int, phases: int, work
         )
     except BackendError as exc:
         raise click.UsageError(str(exc)) from None
-    base = timings[0].evals_per_hour
+    shown = dict(candidates=candidates, phases=phases, steps=steps, rounds=rounds,
+                 skipped=skipped)
     if as_json:
-        click.echo(json.dumps({
-            "candidates": candidates, "phases": phases, "env_steps_per_evaluation": steps,
-            "rounds": rounds, "usable_cpus": usable_cpus(), "load_avg_1m": _load(),
-            "backends": [dict(t.to_dict(), speedup=t.evals_per_hour / base) for t in timings],
-            "skipped": skipped,
-        }))
+        click.echo(json.dumps(backends_record(timings, **shown)))
         return
-    click.echo(f"one generation: {candidates} candidates x {phases} PPO phases "
-               f"({steps} env steps each); {usable_cpus()} usable CPUs, "
-               f"load {_load():.2f}; median of {rounds} warm round(s)")
-    click.echo(f"{'backend':<10} {'workers':>7} {'batches':<14} {'startup s':>9} "
-               f"{'cold s':>7} {'warm s':>7} {'evals/h':>9} {'steps/s':>9} {'x':>5}  same")
-    for t in timings:
-        warm = statistics.median(t.generation_s) if t.generation_s else t.cold_generation_s
-        same = "ref" if t.identical_to_inprocess is None else ("yes" if t.identical_to_inprocess else "NO")
-        sizes = "+".join(str(s) for s in t.batch_sizes)
-        click.echo(f"{t.backend:<10} {t.workers:>7} {sizes:<14} {t.startup_s:>9.2f} "
-                   f"{t.cold_generation_s:>7.2f} {warm:>7.2f} {t.evals_per_hour:>9.0f} "
-                   f"{t.env_steps_per_s:>9.0f} {t.evals_per_hour / base:>5.2f}  {same}")
-    for name, why in skipped.items():
-        click.echo(f"{name}: skipped, {why}")
-
-
-def _load() -> float:
-    try:
-        return os.getloadavg()[0]
-    except OSError:  # pragma: no cover
-        return float("nan")
+    for line in backends_lines(timings, **shown):
+        click.echo(line)

@@ -250,10 +250,10 @@ def _count(n: int, noun: str) -> str:
 
 def _simplified(expr: str, env: str | None = None) -> str:
     """Simplified infix form of a stored tree of ``env`` (None: CartPole)."""
+    from symreward.envs.spec import env_name, env_spec
     from symreward.expr import parse_expr, simplify_tree, to_infix
-    from symreward.expr.pset import env_name
 
-    tree = parse_expr(expr, env=None if env_name(env) == "CartPole" else env)
+    tree = parse_expr(expr, env=env_spec(env_name(env)))
     info = simplify_tree(tree)
     return info.simplified if info.simplified is not None else to_infix(tree)
 
@@ -281,8 +281,26 @@ def _check_tracking(cfg: Any, params: dict[str, Any]) -> None:
 
 
 def _run(kind: str, params: dict[str, Any]) -> None:
+    """``symreward evolve`` / ``random-search``: check, run the study, report its best."""
+    db = params["db"]
+    cfg, evaluator = _prepare(kind, params)
+    result = _run_study(kind, params, cfg, evaluator)
+    from symreward.baselines import paired_baseline
+
+    best = result.best
+    simplified = _simplified(best["expr"], cfg.env) if best else None
+    baseline = paired_baseline(best["components"]) if best else None
+    if params["as_json"]:
+        click.echo(json.dumps(_json_report(kind, db, cfg, result, simplified, baseline)))
+        return
+    _echo_report(kind, db, cfg, result, simplified, baseline)
+
+
+def _prepare(kind: str, params: dict[str, Any]) -> tuple[Any, Any]:
+    """The study's resolved config and its evaluator, everything checked before anything is
+    trained (one ``Error:`` line each)."""
     from symreward.backends import BackendError
-    from symreward.search.loop import check_study, run_study
+    from symreward.search.loop import check_study
     from symreward.store import StoreError
 
     db = params["db"]
@@ -304,17 +322,33 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         raise click.UsageError(str(exc)) from None
     if auto_backend:
         _echo_auto_backend(cfg)
+    return cfg, evaluator
+
+
+def _run_study(kind: str, params: dict[str, Any], cfg: Any, evaluator: Any) -> Any:
+    """Run the study through ``evaluator`` (closed afterwards) with the progress shown; an
+    interruption exits 130 with a note that ``--resume`` continues it."""
+    from symreward.backends import BackendError
+    from symreward.search.loop import run_study
+    from symreward.store import StoreError
+
+    db = params["db"]
     import torch
 
     torch.set_num_threads(1)
     progress = _Progress(cfg.runs, bar=sys.stdout.isatty() and not params["as_json"])
+    from symreward.search.signal import NoSignalError, needs_signal_check
     from symreward.tracking import search_tracking
 
+    if needs_signal_check(cfg, resume=params["resume"]):
+        click.echo(f"signal check: training no shaping and the manual baseline at "
+                   f"{cfg.training.phases} phases on 3 seeds (--set search.signal_check=false "
+                   "skips it)", err=True)
     try:
         with search_tracking(cfg, kind=kind, forward=progress) as on_generation:
-            result = run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
-                               on_generation=on_generation)
-    except StoreError as exc:
+            return run_study(cfg, db, kind=kind, evaluator=evaluator, resume=params["resume"],
+                             on_generation=on_generation)
+    except (StoreError, NoSignalError) as exc:
         raise click.UsageError(str(exc)) from None
     except BackendError as exc:
         raise click.ClickException(str(exc)) from None
@@ -328,35 +362,46 @@ def _run(kind: str, params: dict[str, Any]) -> None:
         close = getattr(evaluator, "close", None)
         if close is not None:
             close()
+
+
+def _json_report(kind: str, db: Any, cfg: Any, result: Any, simplified: str | None,
+                 baseline: dict[str, Any] | None) -> dict[str, Any]:
+    """What ``--json`` prints of a finished study: its best (``simplified``, its paired
+    ``baseline``), the counts and every run's best."""
+    from symreward.baselines import NO_BASELINE, paired_baseline
+
+    best = result.best
+    return {
+        "kind": kind,
+        "db": str(db),
+        "best": None if best is None else {
+            "expr": best["expr"], "simplified": simplified, "fitness": best["fitness"],
+            "components": best["components"], "run_id": best["run_id"],
+            "generation": best["generation"],
+            **({"selected": best["selected"]} if "selected" in best else {}),
+            "baseline": baseline,
+            **({} if baseline is not None else {"baseline_note": NO_BASELINE}),
+        },
+        "evaluations": result.evaluations,
+        "reused": result.reused,
+        "runs": [
+            {"run_id": r.run_id, "seed": r.seed, "evaluations": r.evaluations,
+             "reused": r.reused, "best_fitness": r.best["fitness"] if r.best else None,
+             "best_expr": r.best["expr"] if r.best else None,
+             "best_baseline": paired_baseline(r.best["components"]) if r.best else None}
+            for r in result.runs
+        ],
+        **({"tensorboard": _tracking_dir(cfg)} if _tracking_dir(cfg) else {}),
+    }
+
+
+def _echo_report(kind: str, db: Any, cfg: Any, result: Any, simplified: str | None,
+                 baseline: dict[str, Any] | None) -> None:
+    """Print a finished study: the counts, every run's best, the overall best (``simplified``,
+    beside its paired ``baseline``) and where the TensorBoard events are."""
     from symreward.baselines import NO_BASELINE, describe, paired_baseline
 
     best = result.best
-    simplified = _simplified(best["expr"], cfg.env) if best else None
-    baseline = paired_baseline(best["components"]) if best else None
-    if params["as_json"]:
-        click.echo(json.dumps({
-            "kind": kind,
-            "db": str(db),
-            "best": None if best is None else {
-                "expr": best["expr"], "simplified": simplified, "fitness": best["fitness"],
-                "components": best["components"], "run_id": best["run_id"],
-                "generation": best["generation"],
-                **({"selected": best["selected"]} if "selected" in best else {}),
-                "baseline": baseline,
-                **({} if baseline is not None else {"baseline_note": NO_BASELINE}),
-            },
-            "evaluations": result.evaluations,
-            "reused": result.reused,
-            "runs": [
-                {"run_id": r.run_id, "seed": r.seed, "evaluations": r.evaluations,
-                 "reused": r.reused, "best_fitness": r.best["fitness"] if r.best else None,
-                 "best_expr": r.best["expr"] if r.best else None,
-                 "best_baseline": paired_baseline(r.best["components"]) if r.best else None}
-                for r in result.runs
-            ],
-            **({"tensorboard": _tracking_dir(cfg)} if _tracking_dir(cfg) else {}),
-        }))
-        return
     share = 100.0 * result.reused / max(result.evaluations, 1)
     click.echo(f"{kind}: {_count(len(result.runs), 'run')}, "
                f"{_count(result.evaluations, 'evaluation')} "

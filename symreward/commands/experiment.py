@@ -72,6 +72,10 @@ def show_cmd(name: str, scale: float) -> None:
         else:
             click.echo(f"#   final training: {seeds} x {run.final_steps} steps")
         _note_scaled_final(exp, run, scale)
+    from symreward.experiments.plan import primary_lines
+
+    for line in primary_lines(run):
+        click.echo(f"#   {line}")
 
 
 def _echo_searches(stages: list[Any]) -> None:
@@ -193,6 +197,7 @@ def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
         ExperimentContext, ExperimentError, check_seed_blocks, experiment_names, load_experiment,
         run_experiment, scaled, with_candidates_from, with_final_training, with_preset,
     )
+    from symreward.experiments.plan import primary_lines
     from symreward.expr import ExprError, parse_expr
 
     torch.set_num_threads(1)
@@ -230,6 +235,8 @@ def run_cmd(name: str, db: str, scale: float, resume: bool, expr: str | None,
     summaries = []
     try:
         for plan in plans:  # 'all' runs them in order (C reads B's best) into one store
+            for line in primary_lines(plan):  # stated before anything runs
+                click.echo(f"{plan.name}: {line}", err=True)
             summaries.append(run_experiment(plan, ctx))
     except (ExperimentError, ConfigError) as exc:
         raise click.UsageError(str(exc)) from None

@@ -39,8 +39,8 @@ def show(text: tuple[str, ...], as_json: bool, with_action: bool, timeout_s: flo
             spec = env_spec(env)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="'--env'") from None
-        pset = None if spec.is_cartpole else reading_pset(with_action=with_action, env=spec)
-    if env is None or pset is None:
+        pset = reading_pset(with_action=with_action, env=spec)
+    else:
         pset = make_pset(with_action=True, division="any") if with_action else None
     try:
         tree = parse_expr(source, pset)
@@ -74,15 +74,14 @@ def show(text: tuple[str, ...], as_json: bool, with_action: bool, timeout_s: flo
 
 def _action_hint(source: str, with_action: bool, env: str | None = None) -> str:
     """A pointer to ``--with-action`` when EXPR parses once the 'action' terminal is allowed."""
-    from symreward.expr import ExprError, make_pset, parse_expr, reading_pset
-    from symreward.expr.pset import env_name
+    from symreward.envs.spec import env_spec
+    from symreward.expr import ExprError, parse_expr, reading_pset
 
     if with_action:
         return ""
-    try:
-        cartpole = env is None or env_name(env) == "CartPole"
-        parse_expr(source, make_pset(with_action=True, division="any") if cartpole
-                   else reading_pset(with_action=True, env=env))
+    try:  # (CartPole's set with the action: the same names as make_pset's division="any")
+        parse_expr(source, reading_pset(with_action=True,
+                                        env=None if env is None else env_spec(env)))
     except ExprError:
         return ""
     return " ('action' is allowed with --with-action)"

@@ -138,6 +138,7 @@ class BatchedAcrobot(BatchedClassicEnv):
     _packed_row = staticmethod(_packed_row)
     params: tuple[AcrobotParams, ...]
     NATIVE_STEP = "acrobot_step"
+    NATIVE_KIND = abi.ENV_ACROBOT
 
     def __init__(
         self,

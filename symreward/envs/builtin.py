@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from symreward.envs.envspec import EnvSpec
-from symreward.envs.params import resolve_env_cartpole
+from symreward.envs.params import BASE_VARIANT, resolve_env_cartpole, variant_env_id
 
 __all__ = ["CARTPOLE", "MOUNTAINCAR", "ACROBOT", "ENV_SPECS", "builtin_spec"]
 
@@ -42,6 +42,8 @@ CARTPOLE = EnvSpec(
     params_class="symreward.envs.params:CartPoleParams",
     env_class="symreward.envs.cartpole:BatchedCartPole",
     variants=_CARTPOLE_VARIANTS,
+    gym_api_id=variant_env_id(BASE_VARIANT),  # symreward/CartPole-v1, any CartPoleParams
+    legacy_default=True,  # stores from before environments were data: no env name means it
 )
 
 #: RL Baselines3 Zoo, ``hyperparams/ppo.yml`` and ``hyperparams/dqn.yml`` (DLR-RM/rl-baselines3-
@@ -96,6 +98,29 @@ _ACROBOT_LAYER = MappingProxyType({
 _ZOO = ("RL Baselines3 Zoo (DLR-RM/rl-baselines3-zoo) hyperparams/ppo.yml and "
         "hyperparams/dqn.yml, entry {}")
 
+#: Measured by artifacts/signal_budgets.py (artifacts/signal_budgets/budgets.md: no shaping
+#: and the manual baseline trained for the whole final budget on 5 shared seeds, every
+#: doubling of the phases read off those trainings): the smallest budget at which the paired
+#: difference of their curve scores is more than two standard errors from 0. A DQN phase is
+#: the PPO rollout's length (MountainCar 16 x 16 = 256 steps, Acrobot 16 x 256 = 4,096).
+_BUDGETS_SOURCE = ("artifacts/signal_budgets.py, 5 seeds per arm: the smallest doubling of "
+                   "the phases at which the fitness tells the manual baseline from no shaping")
+#: MountainCar: DQN at 128 phases (32,768 steps; at 100 both arms sat at the floor on most
+#: seeds); PPO (normalised) leaves the floor by 64 phases but tells the two apart only once,
+#: at 1,024 phases, and not at 2,048 or at the final budget: the manual function barely
+#: changes PPO there, so its budget stays the 100 phases (25,600 steps) experiment D used.
+_MOUNTAINCAR_BUDGETS = MappingProxyType({
+    "ppo": MappingProxyType({"training.phases": 100}),
+    "dqn": MappingProxyType({"training.phases": 128, "training.dqn_phase_steps": 256}),
+})
+#: Acrobot: PPO at 16 phases (65,536 steps; at D's earlier 6 phases 2 of 5 seeds of each arm
+#: sat at the floor and the difference was within its error); DQN keeps D's 6 phases
+#: (24,576 steps) until its cell is measured.
+_ACROBOT_BUDGETS = MappingProxyType({
+    "ppo": MappingProxyType({"training.phases": 16}),
+    "dqn": MappingProxyType({"training.phases": 6, "training.dqn_phase_steps": 4096}),
+})
+
 MOUNTAINCAR = EnvSpec(
     name="MountainCar-v0", gym_id="MountainCar-v0", variables=("position", "velocity"),
     obs_low=(-1.2, -0.07), obs_high=(0.6, 0.07),
@@ -114,6 +139,7 @@ MOUNTAINCAR = EnvSpec(
     params_class="symreward.envs.mountaincar:MountainCarParams",
     env_class="symreward.envs.mountaincar:BatchedMountainCar",
     training_layer=_MOUNTAINCAR_LAYER, training_source=_ZOO.format("MountainCar-v0"),
+    fitness_budgets=_MOUNTAINCAR_BUDGETS, fitness_source=_BUDGETS_SOURCE,
 )
 
 _PI = math.pi
@@ -135,6 +161,7 @@ ACROBOT = EnvSpec(
     params_class="symreward.envs.acrobot:AcrobotParams",
     env_class="symreward.envs.acrobot:BatchedAcrobot",
     training_layer=_ACROBOT_LAYER, training_source=_ZOO.format("Acrobot-v1"),
+    fitness_budgets=_ACROBOT_BUDGETS, fitness_source=_BUDGETS_SOURCE,
 )
 
 ENV_SPECS: Mapping[str, EnvSpec] = MappingProxyType(

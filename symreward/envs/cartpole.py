@@ -22,6 +22,7 @@ from torch import Tensor
 
 from symreward.envs.classic import BatchedClassicEnv, StepResult
 from symreward.envs.params import CartPoleParams
+from symreward.native import abi
 
 __all__ = [
     "BatchedCartPole",
@@ -69,6 +70,8 @@ class BatchedCartPole(BatchedClassicEnv):
     NOISE_DIM = 4
     NUM_ACTIONS = 2
     PARAMS_TYPE = CartPoleParams
+    NATIVE_KIND = abi.ENV_CARTPOLE
+    UNIT_REWARD = True
     _packed_row = staticmethod(_packed_row)
     params: tuple[CartPoleParams, ...]
 
@@ -90,6 +93,12 @@ class BatchedCartPole(BatchedClassicEnv):
         self._gravity, self._length, self._masspole = col[3], col[4], col[5]
         self._neg_force_mag = -col[0]  # negation is exact
         self._tau = col[6][:, None]  # (B, 1), multiplies all four rates
+
+    def native_consts(self) -> abi.EnvConsts:
+        """The rollout kernel's constants, with CartPole's termination thresholds."""
+        return abi.EnvConsts(reset_low=self.reset_low, reset_high=self.reset_high,
+                             x_threshold=X_THRESHOLD, theta_threshold=THETA_THRESHOLD,
+                             max_steps=self.max_episode_steps)
 
     # ---------------------------------------------------------------- hooks of the base class
     def _fresh_states(self, noise: Tensor) -> Tensor:

@@ -17,6 +17,8 @@ from typing import Any, ClassVar, NamedTuple
 import torch
 from torch import Tensor
 
+from symreward.native import abi
+
 __all__ = ["BatchedClassicEnv", "StepResult"]
 
 
@@ -64,6 +66,12 @@ class BatchedClassicEnv:
     NOISE_DIM: ClassVar[int] = 0  # uniforms one reset takes (gymnasium's draws, in order)
     NUM_ACTIONS: ClassVar[int] = 3
     NATIVE_STEP: ClassVar[str] = ""  # name of the Kernels method that steps this env in C
+    #: the rollout kernel's env kind (``abi.ENV_*``; rollout_t.env_kind), None where the fused
+    #: rollout (symreward.rl.fused) cannot step this env
+    NATIVE_KIND: ClassVar[int | None] = None
+    #: the unshaped reward is 1 on every step, so an episode's return is its length (the fused
+    #: greedy rollout then keeps no rewards)
+    UNIT_REWARD: ClassVar[bool] = False
     PARAMS_TYPE: ClassVar[type] = object  # the frozen dataclass of one env's parameters
 
     @classmethod
@@ -283,6 +291,14 @@ class BatchedClassicEnv:
         self._state = self.state.contiguous()
         self._elapsed = self._elapsed.contiguous()
         return self._state, self._elapsed, self._packed
+
+    def native_consts(self) -> abi.EnvConsts:
+        """The constants the rollout kernel reads besides the per-env rows (``env_consts_t``):
+        the reset box and the truncation length; the termination thresholds are 0 (only
+        CartPole's C step reads them)."""
+        return abi.EnvConsts(reset_low=self.reset_low, reset_high=self.reset_high,
+                             x_threshold=0.0, theta_threshold=0.0,
+                             max_steps=self.max_episode_steps)
 
     def _native_kernels(self) -> object | None:
         """The C kernels (symreward.native) on the CPU, else False; looked up once."""

@@ -52,12 +52,26 @@ class EnvSpec:
         training_layer: the per-environment training settings (a config layer of dotted keys,
             applied right after the defaults; empty for CartPole).
         training_source: where those settings come from.
+        fitness_budgets: per algorithm, the fitness run's budget (a config layer of dotted
+            keys, ``training.phases`` and for DQN ``training.dqn_phase_steps``), applied after
+            ``training_layer`` for the algorithm the config chooses; chosen by measurement
+            (``artifacts/signal_budgets.py``: the smallest budget at which the fitness tells the
+            manual baseline from no shaping), stated in ``fitness_source``. Empty: the
+            defaults' 50 phases.
         env_rewards: the unshaped reward is the environment's own per step (the trainers read
             ``StepResult.reward``), not a function of termination (:meth:`reward`); True for
             the gymnasium adapter (:mod:`symreward.envs.adapter`).
         params_args: keyword arguments of ``params_class`` in :meth:`make_params`.
         gymnasium_version: the gymnasium version an adapted environment comes from (recorded;
             "" for the built-in environments, which are gymnasium-exact by their tests).
+        gym_api_id: gymnasium id of this package's own front end of the environment, which
+            takes the physical parameters (:meth:`make_params`' ``as_dict()``) as keyword
+            arguments (registered by :mod:`symreward.envs.registration`); "" where there is none
+            and the environment is gymnasium's ``gym_id`` with its own physics.
+        legacy_default: True only for the environment that stores, batch tasks and arguments
+            naming no environment mean: the one whose records were written before environments
+            were data (CartPole's). Its records keep naming none, so they stay what they were
+            (:meth:`stored_record`, :meth:`stored_name`).
     """
 
     name: str
@@ -83,10 +97,15 @@ class EnvSpec:
     training_layer: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}),
                                               hash=False)
     training_source: str = ""
+    fitness_budgets: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=lambda: MappingProxyType({}), hash=False)
+    fitness_source: str = ""
     env_rewards: bool = False
     params_args: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}),
                                            hash=False)
     gymnasium_version: str = ""
+    gym_api_id: str = ""
+    legacy_default: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.variables)
@@ -121,6 +140,18 @@ class EnvSpec:
         if self.gymnasium_version:  # the adapter's: which gymnasium the env comes from
             out["gymnasium"] = self.gymnasium_version
         return out
+
+    def stored_record(self) -> dict[str, Any] | None:
+        """The ``env_spec`` a stored run or arm of this environment keeps: :meth:`record`, or
+        None for the :attr:`legacy_default` environment, whose records predate specs and name
+        none (so its stored JSON and resume comparisons stay what they were)."""
+        return None if self.legacy_default else self.record()
+
+    def stored_name(self) -> str | None:
+        """The environment name a record of this environment (a batch task, a provenance
+        entry) carries: :attr:`name`, or None for the :attr:`legacy_default` environment, which
+        a record naming none means."""
+        return None if self.legacy_default else self.name
 
     def make_params(self, variant: str | None = None) -> Any:
         """The physical parameters of ``variant`` (None: the default ones)."""

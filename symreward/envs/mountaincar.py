@@ -106,6 +106,7 @@ class BatchedMountainCar(BatchedClassicEnv):
     _packed_row = staticmethod(_packed_row)
     params: tuple[MountainCarParams, ...]
     NATIVE_STEP = "mountaincar_step"
+    NATIVE_KIND = abi.ENV_MOUNTAINCAR
 
     def __init__(
         self,

@@ -10,13 +10,14 @@ width (``NOISE_DIM``). Importing this module does not import torch.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
     import torch
     from torch import Tensor
 
     from symreward.envs.cartpole import StepResult
+    from symreward.native.abi import EnvConsts
 
 __all__ = ["BatchedEnv", "NativeBatchedEnv"]
 
@@ -54,8 +55,15 @@ class NativeBatchedEnv(BatchedEnv, Protocol):
     """A batched environment that the fused rollout kernel steps itself
     (:data:`symreward.rl.fused.NATIVE_ENV_CLASSES`)."""
 
+    #: the rollout kernel's env kind (``symreward.native.abi.ENV_*``)
+    NATIVE_KIND: ClassVar[int]
     reset_low: float
     reset_high: float
+
+    def native_consts(self) -> EnvConsts:
+        """The constants the kernel reads besides the per-env rows (reset box, truncation
+        length, termination thresholds)."""
+        ...
 
     def native_rollout_views(self) -> tuple[Tensor, Tensor, Tensor]:
         """(state (B, S) float64, elapsed (B,) int64, per-env constants (B, P) float64), contiguous

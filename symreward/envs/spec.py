@@ -25,7 +25,8 @@ from symreward.envs.params import _did_you_mean, _unknown_message, resolve_env_c
 
 __all__ = ["EnvSpec", "ENV_SPECS", "CARTPOLE", "MOUNTAINCAR", "ACROBOT", "env_spec",
            "builtin_spec", "spec_from_record", "register_stored_spec", "stored_spec",
-           "spec_of_params", "MEASURES", "resolve_env"]
+           "spec_of_params", "MEASURES", "resolve_env", "env_name", "manual_shaping",
+           "unnamed_env_spec"]
 
 #: data-only specs of adapted environments read back from stores (:func:`register_stored_spec`)
 _STORED: dict[str, EnvSpec] = {}
@@ -120,6 +121,36 @@ def env_spec(name: str) -> EnvSpec:
         if gym_id is not None:  # a registered spec of its name (renamed variables) first
             return _STORED.get(GYM_PREFIX + gym_id) or gym_spec(gym_id)
     raise ValueError(unknown_env_message(name))
+
+
+def unnamed_env_spec() -> EnvSpec:
+    """The spec that a record or argument naming no environment means: the built-in one whose
+    spec is the :attr:`~EnvSpec.legacy_default` (CartPole's; stores, batch tasks and configs
+    from before environments were data name none)."""
+    return next(spec for spec in ENV_SPECS.values() if spec.legacy_default)
+
+
+def env_name(env: Any = None) -> str:
+    """Canonical spec name of ``env``, a spec or any name :func:`env_spec` knows (None:
+    CartPole)."""
+    if env is None:
+        return "CartPole"
+    return env.name if isinstance(env, EnvSpec) else env_spec(env).name
+
+
+def manual_shaping(env: Any = None) -> str:
+    """The manual shaping baseline of ``env``, a spec or a name (None: CartPole's,
+    :data:`symreward.expr.MANUAL_SHAPING`).
+
+    Raises:
+        symreward.expr.ExprError: ``env`` has none (an adapted gymnasium environment)."""
+    from symreward.expr.errors import ExprError
+
+    spec = env_spec(env_name(env))
+    if not spec.manual_shaping:
+        raise ExprError(f"{spec.name} has no manual shaping baseline (an adapted gymnasium "
+                        "environment); give the shaping as an expression")
+    return spec.manual_shaping
 
 
 def resolve_env(name: str) -> tuple[str, object]:

@@ -134,6 +134,9 @@ class Experiment:
     envs: tuple[str, ...] = ()
     final_budget: Mapping[str, Mapping[str, int]] = dataclasses.field(default_factory=dict)
     search_env: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+    #: the primary metric and comparisons (``[primary]``,
+    #: :mod:`symreward.experiments.preregistration`); None: none stated
+    primary: Any = None
     source: str = ""
 
     def final_steps_for(self, env: str | None, algo: str) -> int:
@@ -150,6 +153,11 @@ class Experiment:
     def config_settings(self) -> list[GridConfig]:
         """``grid``: each configuration's full settings (``base`` overlaid by its own keys)."""
         return [GridConfig(c.group, {**self.base, **c.settings}) for c in self.configs]
+
+
+#: The arms of every variant of a transfer experiment (C): the function, no shaping, and its
+#: constant control.
+TRANSFER_ARMS: tuple[str, ...] = ("shaped", "none", "shaped_const")
 
 
 def experiment_names() -> list[str]:
@@ -220,6 +228,19 @@ def _parse(data: dict[str, Any], *, source: str) -> Experiment:
     if exp.final_budget and not exp.final_steps:  # the longest cell stands for the whole
         exp = dataclasses.replace(exp, final_steps=max(
             n for cell in exp.final_budget.values() for n in cell.values()))
+    if "primary" in data:
+        from symreward.experiments.preregistration import (PreregistrationError,
+                                                           parse_preregistration)
+
+        if exp.kind not in ("approaches", "transfer"):
+            raise ExperimentError(f"experiment {name!r}: [primary] names comparisons of trained "
+                                  "arms, which only approaches and transfer experiments have")
+        arms = exp.approaches if exp.kind == "approaches" else TRANSFER_ARMS
+        try:
+            primary = parse_preregistration(name, data["primary"], arms=tuple(arms))
+        except PreregistrationError as exc:
+            raise ExperimentError(str(exc)) from None
+        exp = dataclasses.replace(exp, primary=primary)
     _check(exp)
     return exp
 

@@ -35,7 +35,7 @@ from symreward.experiments.definitions import (Experiment, ExperimentError, conf
                                                evaluations, experiment_names, load_experiment)
 
 __all__ = ["SearchStage", "DEFAULT_REUSE", "search_stages", "search_overrides", "differing",
-           "describe", "approach_cells", "cell_prefix", "seed_block_start", "check_seed_blocks"]
+           "describe", "approach_cells", "cell_prefix", "cell_prefixes", "primary_lines", "seed_block_start", "check_seed_blocks"]
 
 #: The evaluation cache's scope for experiment searches unless ``--set search.reuse`` says
 #: otherwise: results are reused only within one run.
@@ -83,6 +83,24 @@ def cell_prefix(exp: Experiment, env: str | None, algo: str) -> str:
     """The group-label prefix of one cell: ``B/<algo>`` (no envs) or ``<name>/<env>/<algo>``;
     also the cell's pairing block (``paired_by_seed``)."""
     return f"B/{algo}" if env is None else f"{exp.name}/{env}/{algo}"
+
+
+def cell_prefixes(exp: Experiment) -> list[str]:
+    """The group-label prefix of every cell that trains arms, in the design's order: per
+    algorithm (B), per environment and algorithm (D), per variant (C); [] for the others."""
+    if exp.kind == "transfer":
+        return [f"{exp.name}/{v}" for v in exp.variants]
+    if exp.kind != "approaches":
+        return []
+    if exp.envs:
+        return [cell_prefix(exp, env, algo) for env in exp.envs for algo in exp.algos]
+    return [cell_prefix(exp, None, algo) for algo in exp.algos]
+
+
+def primary_lines(exp: Experiment) -> list[str]:
+    """``exp``'s registered primary metric and comparisons as printed before it runs ([] where
+    it registers none; :mod:`symreward.experiments.preregistration`)."""
+    return [] if exp.primary is None else exp.primary.lines(cell_prefixes(exp))
 
 
 def search_overrides(overrides: Sequence[str]) -> tuple[str, ...]:

@@ -109,13 +109,15 @@ def run_experiment(exp: Experiment, ctx: ExperimentContext) -> dict[str, Any]:
         ExperimentError: a stage already stored without ``resume``, a stored config that differs,
             C without an expression.
         symreward.config.ConfigError: bad ``overrides``.
-        ExperimentError: also a fault of the store (read-only, disk full, corrupt), in one line.
+        ExperimentError: also a fault of the store (read-only, disk full, corrupt), or a search
+            whose fitness cannot see a difference (:mod:`symreward.search.signal`), in one line.
     """
+    from symreward.search.signal import NoSignalError
     from symreward.store import StoreError
 
     try:
         return _run_stages(exp, ctx)
-    except StoreError as exc:
+    except (StoreError, NoSignalError) as exc:
         raise ExperimentError(str(exc)) from None
 
 
@@ -483,8 +485,7 @@ def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment, chunk: Sequ
 
 def _parse(text: str, env: str) -> Any:
     """``text`` as a tree over ``env``'s variables (CartPole's, its variants', by default)."""
-    from symreward.envs.spec import CARTPOLE, env_spec
+    from symreward.envs.spec import env_spec
     from symreward.expr import parse_expr
 
-    spec = env_spec(env)
-    return parse_expr(text) if spec is CARTPOLE else parse_expr(text, env=spec)
+    return parse_expr(text, env=env_spec(env))  # (CartPole's spec reads as None does)

@@ -194,9 +194,9 @@ def arm_config(exp: Experiment, algo: str, arm: Arm, rl: Any) -> dict[str, Any]:
     if exp.kind in ("approaches", "transfer"):
         out["paired_by_seed"] = (arm.group.rsplit("/", 1)[0] if exp.kind == "approaches"
                                  else exp.name)
-    spec = env_spec(arm.env)
-    if not spec.is_cartpole:  # as `symreward train` records it: the analysis reads the measure
-        out["env_spec"] = spec.record()
+    record = env_spec(arm.env).stored_record()
+    if record is not None:  # as `symreward train` records it: the analysis reads the measure
+        out["env_spec"] = record
     if exp.preset is not None:
         out["preset"] = exp.preset
     if arm.source is not None:
@@ -218,7 +218,7 @@ def rl_config(algo: str, steps: int, cfg: Any | None = None) -> Any:
 
     hyper = None  # the defaults
     if cfg is not None and cfg.training.algo == algo:
-        hyper = cfg.training.ppo if algo == "ppo" else cfg.training.dqn
+        hyper = cfg.training.hyperparams
     return build_rl_config(algo, hyper, total_timesteps=steps, eval=_eval_config(cfg))
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from .errors import ExprError
 from .evaluate import compile_torch, evaluate_numpy, evaluate_torch
-from .expression import Expression
 from .parser import MAX_DEPTH, MAX_LITERAL_CHARS, MAX_NODES, MAX_TEXT_LENGTH, parse_expr
 from .primitives import EPS, MAX_ABS
 from .printing import to_infix, to_latex, to_prefix, tree_dict, tree_text
@@ -29,7 +28,6 @@ __all__ = [
     "MAX_NODES",
     "MAX_TEXT_LENGTH",
     "ExprError",
-    "Expression",
     "SimplifiedExpr",
     "compile_torch",
     "default_pset",

@@ -88,6 +88,99 @@ def evaluate_numpy(
     return np.broadcast_to(out, (n,)).astype(np.float64, copy=True)
 
 
+#: A compiled subtree: fn(cols, meta) -> tensor, with meta = (dtype, device) of the call.
+_TorchFn = Callable[[dict, tuple], "torch.Tensor"]
+#: A folded item of :func:`_closure_root`: the subtree's function and whether it is constant.
+_Item = tuple[_TorchFn, bool]
+
+
+def _cached(fn: _TorchFn) -> _TorchFn:
+    """Variable-free subtree: compute once per (dtype, device)."""
+    cache: dict[tuple, torch.Tensor] = {}
+
+    def cached(cols: dict, meta: tuple) -> torch.Tensor:
+        if meta not in cache:
+            cache[meta] = fn(cols, meta)
+        return cache[meta]
+
+    return cached
+
+
+def _leaf_closure(kind: str, value: object) -> _Item:
+    """A leaf of :func:`_closure_root`: a variable's column, or a constant computed once."""
+    import torch
+
+    from . import _torch_ops as T
+
+    if kind == "var":
+        name = str(value)
+        return (lambda cols, meta: cols[name]), False
+    v = float(value)  # type: ignore[arg-type]
+    return _cached(lambda cols, meta: T.sanitize(torch.tensor(v, dtype=meta[0], device=meta[1]))), True
+
+
+def _op_closure(name: str, ch: list[_Item]) -> _Item:
+    """An operator node of :func:`_closure_root`: its kernel over its children (cached when all
+    of them are constant)."""
+    from . import _torch_ops as T
+
+    kernel = T.KERNELS[name]
+    if len(ch) == 1:
+        a = ch[0][0]
+        fn = lambda cols, meta: kernel(a(cols, meta))  # noqa: E731
+    else:
+        a, b = ch[0][0], ch[1][0]
+        fn = lambda cols, meta: kernel(a(cols, meta), b(cols, meta))  # noqa: E731
+    if not all(c[1] for c in ch):
+        return fn, False
+    return _cached(fn), True
+
+
+def _closure_root(tree: Sequence[object]) -> _TorchFn:
+    """``tree`` resolved once into nested closures (one per node)."""
+    root, _ = fold(tree, _leaf_closure, _op_closure)
+    return root
+
+
+def _iterative_root(tree: Sequence[object]) -> _TorchFn:
+    """``tree`` interpreted at every call (for trees too deep for nested closures, which would
+    recurse once per level)."""
+    import torch
+
+    from . import _torch_ops as T
+
+    def root(cols: dict, meta: tuple) -> torch.Tensor:
+        def leaf_value(kind: str, value: object) -> torch.Tensor:
+            if kind == "var":
+                return cols[str(value)]
+            return T.sanitize(torch.tensor(float(value), dtype=meta[0], device=meta[1]))  # type: ignore[arg-type]
+
+        return fold(tree, leaf_value, lambda name, ch: T.KERNELS[name](*ch))
+
+    return root
+
+
+def _torch_columns(index: dict[str, int], states: "torch.Tensor",
+                   actions: "torch.Tensor | None") -> dict[str, "torch.Tensor"]:
+    """The sanitised columns of the variables in ``index`` (:func:`_column_index`): states'
+    columns, the action from ``actions`` (N,) in the dtype and device of ``states``."""
+    from . import _torch_ops as T
+
+    n = states.shape[0]
+    cols: dict[str, torch.Tensor] = {}
+    for name, col in index.items():
+        if col >= 0:
+            cols[name] = T.sanitize(states[:, col])
+        else:
+            if actions is None:
+                raise ValueError("the tree uses 'action' but no actions were given")
+            acts = actions.reshape(-1)
+            if acts.shape[0] != n:
+                raise ValueError(f"actions must have shape ({n},), got {tuple(actions.shape)}")
+            cols[name] = T.sanitize(acts.to(device=states.device, dtype=states.dtype))
+    return cols
+
+
 def compile_torch(
     tree: Sequence[object], pset: gp.PrimitiveSet | None = None
 ) -> Callable[["torch.Tensor", "torch.Tensor | None"], "torch.Tensor"]:
@@ -100,55 +193,10 @@ def compile_torch(
     """
     import torch
 
-    from . import _torch_ops as T
-
     pset = default_pset() if pset is None else pset
     index = _column_index(tree, pset)
     n_vars = len(state_variables(pset))
-
-    def _cached(fn: Callable[[dict, tuple], "torch.Tensor"]) -> Callable[[dict, tuple], "torch.Tensor"]:
-        """Variable-free subtree: compute once per (dtype, device)."""
-        cache: dict[tuple, torch.Tensor] = {}
-
-        def cached(cols: dict, meta: tuple) -> torch.Tensor:
-            if meta not in cache:
-                cache[meta] = fn(cols, meta)
-            return cache[meta]
-
-        return cached
-
-    # Folded item: (fn(cols, meta) -> tensor, is_constant); meta = (dtype, device) of the call.
-    Item = tuple[Callable[[dict, tuple], "torch.Tensor"], bool]
-
-    def leaf(kind: str, value: object) -> Item:
-        if kind == "var":
-            name = str(value)
-            return (lambda cols, meta: cols[name]), False
-        v = float(value)  # type: ignore[arg-type]
-        return _cached(lambda cols, meta: T.sanitize(torch.tensor(v, dtype=meta[0], device=meta[1]))), True
-
-    def op(name: str, ch: list[Item]) -> Item:
-        kernel = T.KERNELS[name]
-        if len(ch) == 1:
-            a = ch[0][0]
-            fn = lambda cols, meta: kernel(a(cols, meta))  # noqa: E731
-        else:
-            a, b = ch[0][0], ch[1][0]
-            fn = lambda cols, meta: kernel(a(cols, meta), b(cols, meta))  # noqa: E731
-        if not all(c[1] for c in ch):
-            return fn, False
-        return _cached(fn), True
-
-    if tree_depth(tree) <= MAX_CLOSURE_DEPTH:
-        root, _ = fold(tree, leaf, op)
-    else:  # nested closures would recurse once per level; interpret iteratively instead
-        def root(cols: dict, meta: tuple) -> torch.Tensor:
-            def leaf_value(kind: str, value: object) -> torch.Tensor:
-                if kind == "var":
-                    return cols[str(value)]
-                return T.sanitize(torch.tensor(float(value), dtype=meta[0], device=meta[1]))  # type: ignore[arg-type]
-
-            return fold(tree, leaf_value, lambda name, ch: T.KERNELS[name](*ch))
+    root = _closure_root(tree) if tree_depth(tree) <= MAX_CLOSURE_DEPTH else _iterative_root(tree)
 
     def run(states: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
         if not isinstance(states, torch.Tensor) or not states.is_floating_point():
@@ -157,19 +205,7 @@ def compile_torch(
             raise ValueError(f"states must have shape (N, {n_vars}) for variables "
                              f"{state_variables(pset)}, got {tuple(states.shape)}")
         n = states.shape[0]
-        meta = (states.dtype, states.device)
-        cols: dict[str, torch.Tensor] = {}
-        for name, col in index.items():
-            if col >= 0:
-                cols[name] = T.sanitize(states[:, col])
-            else:
-                if actions is None:
-                    raise ValueError("the tree uses 'action' but no actions were given")
-                acts = actions.reshape(-1)
-                if acts.shape[0] != n:
-                    raise ValueError(f"actions must have shape ({n},), got {tuple(actions.shape)}")
-                cols[name] = T.sanitize(acts.to(device=states.device, dtype=states.dtype))
-        out = root(cols, meta)
+        out = root(_torch_columns(index, states, actions), (states.dtype, states.device))
         return out.expand(n).clone() if out.shape != (n,) else out
 
     return run

@@ -24,6 +24,7 @@ from deap import gp
 from .errors import ExprError
 from .primitives import MAX_ABS, PRIMITIVES
 from .pset import constant_node, pset_primitives, reading_pset
+from .variables import Vocabulary
 
 MAX_TEXT_LENGTH: int = 100_000
 MAX_NODES: int = 10_000
@@ -270,7 +271,7 @@ def _flatten(root: _Node) -> list[object]:
     return out
 
 
-def parse_expr(text: str, pset: gp.PrimitiveSet | None = None, *, env: object = None
+def parse_expr(text: str, pset: gp.PrimitiveSet | None = None, *, env: Vocabulary | None = None
                ) -> gp.PrimitiveTree:
     """Parse prefix (``sub(1, div(x, 2))``) or infix (``1 - x/2``) text into a tree of ``pset``.
 
@@ -278,8 +279,8 @@ def parse_expr(text: str, pset: gp.PrimitiveSet | None = None, *, env: object = 
     GP's set to refuse functions it does not offer (the error names the allowed ones). Numbers
     become constants of the pset's ephemeral class, so parsed trees compare equal to generated
     ones. Raises :class:`ExprError` (naming the position and what is allowed) for anything
-    outside the grammar or the size limits. ``env`` (a spec or its name; only without ``pset``)
-    reads with that environment's variables (:func:`~.pset.reading_pset`).
+    outside the grammar or the size limits. ``env`` (an environment's spec, not its name; only
+    without ``pset``) reads with that environment's variables (:func:`~.pset.reading_pset`).
     """
     if not isinstance(text, str):
         raise ExprError(f"expression must be a string, got {type(text).__name__}")

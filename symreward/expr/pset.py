@@ -1,10 +1,12 @@
 """The DEAP primitive set: the thesis's operators, observation variables and random constants.
 
-The variables come from the environment's spec (:mod:`symreward.envs.spec`): CartPole's
-``x, v, theta, omega`` (the default everywhere, so every CartPole set is what it always was),
-MountainCar's ``position, velocity``, Acrobot's ``cos1, sin1, cos2, sin2, omega1, omega2``. The
-functions taking ``env`` accept a spec or any name :func:`symreward.envs.env_spec` knows; a
-non-CartPole set is named ``symreward:<env>`` so errors can say whose variables it has.
+The variables are an environment's (a :class:`~.variables.Vocabulary`: its spec,
+:class:`symreward.envs.EnvSpec`): CartPole's ``x, v, theta, omega`` (the default everywhere, so
+every CartPole set is what it always was), MountainCar's ``position, velocity``, Acrobot's
+``cos1, sin1, cos2, sin2, omega1, omega2``. The functions taking ``env`` take its spec (or
+None: CartPole), never its name: the environments sit above the expression language, so the
+callers resolve a name (:func:`symreward.envs.env_spec`). A non-CartPole set is named
+``symreward:<env>`` so errors can say whose variables it has.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from deap import gp
 
 from .names import ACTION_NAME, ERC_NAME
 from .primitives import EXTENDED, PRIMITIVES
-from .variables import check_variable_names
+from .variables import Vocabulary, check_variable_names
 
 CARTPOLE_VARIABLES: tuple[str, ...] = ("x", "v", "theta", "omega")
 MANUAL_SHAPING: str = "sub(1, div(add(abs(div(theta, 0.2095)), abs(div(x, 2.4))), 2))"
@@ -140,51 +142,34 @@ def default_pset() -> gp.PrimitiveSet:
     return make_pset(CARTPOLE_VARIABLES)
 
 
-def env_name(env: Any = None) -> str:
-    """Canonical spec name of ``env`` (None: CartPole)."""
-    if env is None:
-        return "CartPole"
-    from symreward.envs.spec import EnvSpec, env_spec
-
-    return env.name if isinstance(env, EnvSpec) else env_spec(env).name
-
-
-def env_variables(env: Any = None) -> tuple[str, ...]:
-    """The expression-language variables of ``env`` (None: CartPole's), in observation order."""
-    from symreward.envs.spec import env_spec
-
-    return env_spec(env_name(env)).variables
-
-
-def manual_shaping(env: Any = None) -> str:
-    """The manual shaping baseline of ``env`` (None: CartPole's :data:`MANUAL_SHAPING`).
+def vocabulary(env: Vocabulary | None = None) -> tuple[str, tuple[str, ...]]:
+    """``(name, variables)`` of ``env`` (an environment's spec; None: CartPole's).
 
     Raises:
-        ExprError: ``env`` has none (an adapted gymnasium environment)."""
-    from symreward.envs.spec import env_spec
-
-    from .errors import ExprError
-
-    spec = env_spec(env_name(env))
-    if not spec.manual_shaping:
-        raise ExprError(f"{spec.name} has no manual shaping baseline (an adapted gymnasium "
-                        "environment); give the shaping as an expression")
-    return spec.manual_shaping
+        TypeError: ``env`` is a name: resolve it first (:func:`symreward.envs.env_spec`).
+    """
+    if env is None:
+        return "CartPole", CARTPOLE_VARIABLES
+    if isinstance(env, str):
+        raise TypeError(f"env must be an environment's spec, e.g. symreward.envs.env_spec("
+                        f"{env!r}), or None (CartPole), not a name")
+    return env.name, tuple(env.variables)
 
 
 def _set_name(env: str) -> str:
     return "symreward" if env == "CartPole" else f"symreward:{env}"
 
 
-def gp_pset(division: str = "signed", env: Any = None,
+def gp_pset(division: str = "signed", env: Vocabulary | None = None,
             primitives: Sequence[str] | None = None) -> gp.PrimitiveSet:
     """The cached set the GP evolves with under ``search.division = division`` and
-    ``search.primitives = primitives`` (None: the thesis's set) for ``env`` (None / CartPole,
-    ``signed``, the thesis's set: :func:`default_pset`). Do not modify it."""
-    name = env_name(env)
+    ``search.primitives = primitives`` (None: the thesis's set) over the variables of ``env``
+    (its spec; None / CartPole, ``signed``, the thesis's set: :func:`default_pset`). Do not
+    modify it."""
+    name, variables = vocabulary(env)
     ops = None if is_default_primitives(primitives) else tuple(  # one key per set
         "div" if n == "adiv" else n for n in search_primitive_names(division, primitives))
-    return _gp_pset(division, name, env_variables(name), ops)
+    return _gp_pset(division, name, variables, ops)
 
 
 # Keyed by the variables too: an adapted env's names can come from the config
@@ -202,17 +187,17 @@ def _gp_pset(division: str, env: str, variables: tuple[str, ...],
     return make_pset(variables, division=division, set_name=_set_name(env), primitives=ops)
 
 
-def reading_pset(with_action: bool = False, env: Any = None) -> gp.PrimitiveSet:
-    """The cached set of ``env`` (None: CartPole) with every primitive (both divisions), for
-    reading text whose primitive set is not known (stored trees, user input). Do not modify it
-    or evolve with it.
+def reading_pset(with_action: bool = False, env: Vocabulary | None = None) -> gp.PrimitiveSet:
+    """The cached set of ``env`` (its spec; None: CartPole) with every primitive (both
+    divisions), for reading text whose primitive set is not known (stored trees, user input).
+    Do not modify it or evolve with it.
 
     It is a copy of the signed set with ``adiv`` added that shares that set's nodes (and so its
     constants' ephemeral class, which DEAP makes per set): parsed trees are made of the same
     nodes as generated ones.
     """
-    name = env_name(env)
-    return _reading_pset(bool(with_action), name, env_variables(name))
+    name, variables = vocabulary(env)
+    return _reading_pset(bool(with_action), name, variables)
 
 
 @functools.lru_cache(maxsize=None)
@@ -221,7 +206,7 @@ def _reading_pset(with_action: bool, env: str, variables: tuple[str, ...]) -> gp
         base = make_pset(CARTPOLE_VARIABLES, with_action=True) if with_action else default_pset()
     else:
         base = (make_pset(variables, with_action=True, set_name=_set_name(env))
-                if with_action else gp_pset("signed", env))
+                if with_action else _gp_pset("signed", env, variables, None))
     pset = copy.deepcopy(base, {id(node): node for node in base.mapping.values()})
     for name in primitive_names(ANY_DIVISION):
         if name not in pset.mapping:

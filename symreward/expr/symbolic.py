@@ -143,113 +143,138 @@ def sympy_to_prefix(expr: "sympy.Basic", variables: Sequence[str]) -> str:
     Raises ``_Unsupported`` for anything outside the language (Piecewise, sign, zoo, ...).
     A quotient by ``|b| + eps`` is written ``adiv(., b)``; any other ``eps`` becomes ``EPS``.
     """
-    import sympy
+    return _PrefixWriter(variables).conv(expr)
 
-    allowed = set(variables)
-    eps = eps_symbol()
 
-    def adiv_operand(den: sympy.Basic) -> sympy.Basic | None:
-        """``b`` when ``den`` is ``|b| + eps``, else None."""
-        if den.is_Add and len(den.args) == 2 and eps in den.args:
-            other = den.args[0] if den.args[1] == eps else den.args[1]
-            if isinstance(other, sympy.Abs):
-                return other.args[0]
-        return None
+def _number(value: float | int) -> str:
+    """A constant of a simplified form, as our prefix text shows it."""
+    if not np.isfinite(value) or abs(value) > MAX_ABS:
+        raise _Unsupported(f"constant {value!r}")
+    if isinstance(value, float):  # sympy's float noise (0.020000000000000018) is not shown
+        value = float(f"{value:.{SHOWN_DIGITS}g}")
+    return format_number(value)
 
-    def num(value: float | int) -> str:
-        if not np.isfinite(value) or abs(value) > MAX_ABS:
-            raise _Unsupported(f"constant {value!r}")
-        if isinstance(value, float):  # sympy's float noise (0.020000000000000018) is not shown
-            value = float(f"{value:.{SHOWN_DIGITS}g}")
-        return format_number(value)
 
-    def product(items: list[str]) -> str:
-        out = items[0]
-        for it in items[1:]:
-            out = f"mul({out}, {it})"
-        return out
+def _chain(name: str, items: list[str]) -> str:
+    """``items`` folded left by the binary primitive ``name``: ``name(name(a, b), c)``."""
+    out = items[0]
+    for it in items[1:]:
+        out = f"{name}({out}, {it})"
+    return out
 
-    def conv(e: sympy.Basic) -> str:
-        if e == eps:
-            return num(EPS)
+
+class _PrefixWriter:
+    """The conversion of :func:`sympy_to_prefix`: :meth:`conv` tries the kinds of node in a
+    fixed order and hands each to its own method."""
+
+    def __init__(self, variables: Sequence[str]) -> None:
+        import sympy
+
+        self.sympy = sympy
+        self.allowed = set(variables)
+        self.eps = eps_symbol()
+
+    def conv(self, e: "sympy.Basic") -> str:
+        """The prefix text of ``e``."""
+        sympy = self.sympy
+        if e == self.eps:
+            return _number(EPS)
         if e.is_Symbol:
-            if e.name not in allowed:
+            if e.name not in self.allowed:
                 raise _Unsupported(f"symbol {e.name}")
             return e.name
         if e.is_Integer:
-            return num(int(e))
+            return _number(int(e))
         if e.is_Rational:
-            return f"div({num(int(e.p))}, {num(int(e.q))})"
+            return f"div({_number(int(e.p))}, {_number(int(e.q))})"
         if e.is_Float or isinstance(e, sympy.NumberSymbol):
-            return num(float(e))
+            return _number(float(e))
         if e.is_Add:
-            # constants first, then positive terms, then negative ones: "1 - a - b"
-            terms = sorted(e.as_ordered_terms(),
-                           key=lambda t: (bool(t.could_extract_minus_sign()), not t.is_number))
-            out = conv(terms[0])
-            for t in terms[1:]:
-                if t.could_extract_minus_sign():
-                    out = f"sub({out}, {conv(-t)})"
-                else:
-                    out = f"add({out}, {conv(t)})"
-            return out
+            return self._add(e)
         if e.is_Mul:
-            coeff, factors = e.as_coeff_mul()
-            negative = coeff.is_negative
-            coeff = -coeff if negative else coeff
-            num_items: list[str] = []
-            den_items: list[str] = []
-            adiv_items: list[str] = []
-            if coeff != 1:
-                if coeff.is_Rational and not coeff.is_Integer:
-                    if coeff.p != 1:
-                        num_items.append(num(int(coeff.p)))
-                    den_items.append(num(int(coeff.q)))
-                else:
-                    num_items.append(conv(coeff))
-            for f in factors:
-                if f.is_Pow and f.exp == -1 and adiv_operand(f.base) is not None:
-                    adiv_items.append(conv(adiv_operand(f.base)))
-                elif f.is_Pow and f.exp.is_number and f.exp.is_negative:
-                    den_items.append(conv(sympy.Pow(f.base, -f.exp)))
-                else:
-                    num_items.append(conv(f))
-            out = product(num_items) if num_items else "1"
-            if den_items:
-                out = f"div({out}, {product(den_items)})"
-            for b in adiv_items:
-                out = f"adiv({out}, {b})"
-            return f"neg({out})" if negative else out
+            return self._mul(e)
         if e.is_Pow:
-            base, exp = e.as_base_exp()
-            if exp == -1 and adiv_operand(base) is not None:
-                return f"adiv(1, {conv(adiv_operand(base))})"
-            if exp.is_number and exp.is_negative:
-                inner = conv(base) if exp == -1 else conv(sympy.Pow(base, -exp))
-                return f"div(1, {inner})"
-            return f"pow({conv(base)}, {conv(exp)})"
+            return self._pow(e)
         if isinstance(e, sympy.Abs):
-            return f"abs({conv(e.args[0])})"
+            return f"abs({self.conv(e.args[0])})"
         for ours, theirs in _SYMPY_UNARY.items():
             if isinstance(e, getattr(sympy, theirs)):
-                return f"{ours}({conv(e.args[0])})"
+                return f"{ours}({self.conv(e.args[0])})"
         if isinstance(e, sympy.log) and len(e.args) == 1:
-            arg = e.args[0]
-            if isinstance(arg, sympy.Abs):  # log|a| is ours exactly (its floor aside)
-                return f"log({conv(arg.args[0])})"
-            if arg.is_nonnegative:  # log a = log|a| where a >= 0 (0: both at the floor)
-                return f"log({conv(arg)})"
-            raise _Unsupported("log of a value that may be negative")
+            return self._log(e.args[0])
         if isinstance(e, (sympy.Min, sympy.Max)):
-            name = "min" if isinstance(e, sympy.Min) else "max"
-            items = [conv(a) for a in e.args]
-            out = items[0]
-            for it in items[1:]:
-                out = f"{name}({out}, {it})"
-            return out
+            return _chain("min" if isinstance(e, sympy.Min) else "max",
+                          [self.conv(a) for a in e.args])
         raise _Unsupported(type(e).__name__)
 
-    return conv(expr)
+    def _adiv_operand(self, den: "sympy.Basic") -> "sympy.Basic | None":
+        """``b`` when ``den`` is ``|b| + eps``, else None."""
+        eps = self.eps
+        if den.is_Add and len(den.args) == 2 and eps in den.args:
+            other = den.args[0] if den.args[1] == eps else den.args[1]
+            if isinstance(other, self.sympy.Abs):
+                return other.args[0]
+        return None
+
+    def _add(self, e: "sympy.Add") -> str:
+        """A sum: constants first, then positive terms, then negative ones ("1 - a - b")."""
+        terms = sorted(e.as_ordered_terms(),
+                       key=lambda t: (bool(t.could_extract_minus_sign()), not t.is_number))
+        out = self.conv(terms[0])
+        for t in terms[1:]:
+            if t.could_extract_minus_sign():
+                out = f"sub({out}, {self.conv(-t)})"
+            else:
+                out = f"add({out}, {self.conv(t)})"
+        return out
+
+    def _mul(self, e: "sympy.Mul") -> str:
+        """A product: numerator factors, then a ``div`` by the denominator's, then one ``adiv``
+        per ``|b| + eps`` denominator, negated as a whole where the coefficient is negative."""
+        coeff, factors = e.as_coeff_mul()
+        negative = coeff.is_negative
+        coeff = -coeff if negative else coeff
+        num_items: list[str] = []
+        den_items: list[str] = []
+        adiv_items: list[str] = []
+        if coeff != 1:
+            if coeff.is_Rational and not coeff.is_Integer:
+                if coeff.p != 1:
+                    num_items.append(_number(int(coeff.p)))
+                den_items.append(_number(int(coeff.q)))
+            else:
+                num_items.append(self.conv(coeff))
+        for f in factors:
+            if f.is_Pow and f.exp == -1 and self._adiv_operand(f.base) is not None:
+                adiv_items.append(self.conv(self._adiv_operand(f.base)))
+            elif f.is_Pow and f.exp.is_number and f.exp.is_negative:
+                den_items.append(self.conv(self.sympy.Pow(f.base, -f.exp)))
+            else:
+                num_items.append(self.conv(f))
+        out = _chain("mul", num_items) if num_items else "1"
+        if den_items:
+            out = f"div({out}, {_chain('mul', den_items)})"
+        for b in adiv_items:
+            out = f"adiv({out}, {b})"
+        return f"neg({out})" if negative else out
+
+    def _pow(self, e: "sympy.Pow") -> str:
+        """A power: ``adiv(1, b)`` of ``1 / (|b| + eps)``, ``div(1, .)`` of a negative exponent."""
+        base, exp = e.as_base_exp()
+        if exp == -1 and self._adiv_operand(base) is not None:
+            return f"adiv(1, {self.conv(self._adiv_operand(base))})"
+        if exp.is_number and exp.is_negative:
+            inner = self.conv(base) if exp == -1 else self.conv(self.sympy.Pow(base, -exp))
+            return f"div(1, {inner})"
+        return f"pow({self.conv(base)}, {self.conv(exp)})"
+
+    def _log(self, arg: "sympy.Basic") -> str:
+        """``log(arg)``, where it is our protected log (of the magnitude)."""
+        if isinstance(arg, self.sympy.Abs):  # log|a| is ours exactly (its floor aside)
+            return f"log({self.conv(arg.args[0])})"
+        if arg.is_nonnegative:  # log a = log|a| where a >= 0 (0: both at the floor)
+            return f"log({self.conv(arg)})"
+        raise _Unsupported("log of a value that may be negative")
 
 
 def _pset_for(variables: Sequence[str]):

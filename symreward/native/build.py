@@ -85,7 +85,16 @@ def _x86_extras(cpu_flags: str) -> tuple[str, ...]:
     runs only where kernels.c's amx_enable() finds the CPU and the OS ready, and compiling it
     takes ~5x longer than the rest of kernels.c, for nothing on the CPUs most users have)."""
     flags = set(cpu_flags.split())
-    extras = ["-mprefer-vector-width=512"] if "avx512f" in flags else []
+    # -mno-recip: exact vector sqrt and division. -ffast-math otherwise computes a vectorised
+    # sqrtf(x) from the RSQRTPS / VRSQRT14PS estimate, which reads a denormal x as 0 and returns
+    # inf, so the software sequence gives NaN; with fast-math at compile time only (no
+    # flush-to-zero, see above) Adam's second moment of a weight whose gradient stays exactly 0
+    # (a dead ReLU unit) decays into the denormals after some 10^4 steps and turns the weight
+    # into NaN (seen: DQN on Acrobot-v1 with the RL Zoo's settings, every seed, at 30-42k env
+    # steps; tests/test_native_denormals.py). Exact sqrt costs nothing measurable: Adam's sqrt is
+    # O(parameters) per update, the matmuls O(batch x parameters).
+    extras = ["-mno-recip"] if "sse2" in flags else []
+    extras += ["-mprefer-vector-width=512"] if "avx512f" in flags else []
     if {"amx_tile", "amx_bf16"} <= flags:
         extras += ["-mamx-tile", "-mamx-bf16"]
     return tuple(extras)

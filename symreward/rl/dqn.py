@@ -21,6 +21,8 @@ by :func:`symreward.rl.dqn_impl.make_dqn_impl` (as in :mod:`symreward.rl.ppo`).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -39,6 +41,10 @@ from symreward.rl.ppo import agents_spec, use_fused_for
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
 from symreward.rl.rng import AgentStreams
 from symreward.rl.shaping import PopulationShaping
+
+if TYPE_CHECKING:
+    from symreward.envs.protocol import BatchedEnv
+    from symreward.rl.dqn_impl import DQNImpl
 
 __all__ = ["train_dqn", "dqn_train_grads", "build_q_net"]
 
@@ -88,10 +94,36 @@ def _epsilon(cfg: DQNConfig, step: int) -> float:
     return max(slope * step + cfg.start_e, cfg.end_e)
 
 
-def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
-           progress: Callable[[int, int], None] | None,
-           shaping: PopulationShaping | None, keep_params: bool,
-           agent_group: int | None, use_fused: bool) -> list[TrainingResult]:
+@dataclass
+class _DQNRun:
+    """What one DQN training sets up before its loop: the population's environment, networks,
+    replay buffers, evaluator and streams, the first observations and the preallocated
+    per-train metrics."""
+
+    seeds: list[int]
+    spec: EnvSpec
+    shaping: PopulationShaping
+    env: BatchedEnv
+    streams: AgentStreams
+    qnet: StackedMLP
+    impl: DQNImpl
+    evaluator: PeriodicEvaluator | None
+    episodes: _ChunkedTracker
+    replay: _Replay
+    randomness: _RandomBlocks
+    buf: RolloutBuffers
+    obs: Tensor  # (K, E, D)
+    td_all: Tensor  # (K, iterations // train_frequency + 1) TD losses, per train
+    q_all: Tensor  # (K, iterations // train_frequency + 1) mean Q-values, per train
+    td_g: Tensor  # (gradient_steps, K) TD losses, per gradient step of one train
+    q_g: Tensor  # (gradient_steps, K) mean Q-values, per gradient step of one train
+
+
+def _setup(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
+           shaping: PopulationShaping | None, agent_group: int | None,
+           use_fused: bool) -> _DQNRun:
+    """Build everything the training loop of :func:`_train` reads, up to the first
+    observations (the initial reset, from the agents' ``init_reset`` streams)."""
     K, E, F = len(agents), cfg.num_envs, cfg.train_frequency
     seeds = [a.seed for a in agents]
     spec = agents_spec(agents)
@@ -123,6 +155,21 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     G = cfg.gradient_steps
     td_g = torch.zeros(G, K, device=device)  # per gradient step of one train
     q_g = torch.zeros(G, K, device=device)
+    return _DQNRun(seeds, spec, shaping, env, streams, qnet, impl, evaluator, episodes, replay,
+                   randomness, buf, obs, td_all, q_all, td_g, q_g)
+
+
+def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
+           progress: Callable[[int, int], None] | None,
+           shaping: PopulationShaping | None, keep_params: bool,
+           agent_group: int | None, use_fused: bool) -> list[TrainingResult]:
+    """The DQN training of :func:`train_dqn`: setup, the loop of rollouts and trains, results."""
+    E, F, G, n_iter = cfg.num_envs, cfg.train_frequency, cfg.gradient_steps, cfg.num_iterations
+    run = _setup(agents, cfg, device, shaping, agent_group, use_fused)
+    spec, env, streams, impl, buf = run.spec, run.env, run.streams, run.impl, run.buf
+    shaping, episodes, replay, randomness = run.shaping, run.episodes, run.replay, run.randomness
+    td_all, q_all, td_g, q_g = run.td_all, run.q_all, run.td_g, run.q_g
+    D, obs, evaluator = spec.obs_dim, run.obs, run.evaluator
     train_steps: list[int] = []
     report_every = max(F, 500 // E)
 
@@ -163,23 +210,30 @@ def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
         if progress is not None and ((i + n) % report_every < F or i + n == n_iter):
             progress((i + n) * E, n_iter * E)
 
-    trains = len(train_steps)
-    return collect_results(seeds, episodes.tracker, total_steps=n_iter * E, spec=spec,
-                           steps=np.asarray(train_steps, dtype=np.int64),
-                           metrics={"td_loss": td_all[:, :trains].cpu().numpy().astype(np.float64),
-                                    "q_mean": q_all[:, :trains].cpu().numpy().astype(np.float64)},
+    return _results(run, cfg, train_steps, keep_params)
+
+
+def _results(run: _DQNRun, cfg: DQNConfig, train_steps: list[int],
+             keep_params: bool) -> list[TrainingResult]:
+    """The per-agent results of a finished training: episodes, per-train metrics (trains at
+    env steps ``train_steps``), final Q-network weights where kept, shaping statistics and
+    evaluations."""
+    trains, qnet = len(train_steps), run.qnet
+    metrics = {"td_loss": run.td_all[:, :trains].cpu().numpy().astype(np.float64),
+               "q_mean": run.q_all[:, :trains].cpu().numpy().astype(np.float64)}
+    return collect_results(run.seeds, run.episodes.tracker,
+                           total_steps=cfg.num_iterations * cfg.num_envs, spec=run.spec,
+                           steps=np.asarray(train_steps, dtype=np.int64), metrics=metrics,
                            params_of=(lambda k: qnet.net_arrays(k, "q")) if keep_params else None,
-                           shaping_stats=shaping.stats(),
-                           eval_curves=None if evaluator is None else evaluator.curves())
+                           shaping_stats=run.shaping.stats(),
+                           eval_curves=None if run.evaluator is None else run.evaluator.curves())
 
 
 def _rewards(spec: EnvSpec, terminated: Tensor, env_rewards: Tensor | None = None) -> Tensor:
-    """Unshaped rewards (terminated's shape) float32: CartPole's 1 per step, the env's own
-    ``env_rewards`` (same shape) where given, else the spec's."""
+    """Unshaped rewards (terminated's shape) float32: the env's own ``env_rewards`` (same
+    shape) where given, else the spec's (:meth:`EnvSpec.reward`; CartPole: 1 per step)."""
     if env_rewards is not None:
         return env_rewards
-    if spec.is_cartpole:
-        return torch.ones(terminated.shape, device=terminated.device)
     return spec.reward(terminated)
 
 

@@ -35,7 +35,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from symreward.envs.cartpole import BatchedCartPole
 from symreward.envs.protocol import NativeBatchedEnv
 from symreward.provenance import cpu_has_bf16_matmul
 from symreward.rl.config import PRECISIONS
@@ -101,38 +100,22 @@ class RolloutBuffers:
         self.raw_xs: torch.Tensor | None = None
 
 
-def _env_consts(env: BatchedCartPole) -> Kernels.EnvConsts:
-    from symreward.envs.cartpole import THETA_THRESHOLD, X_THRESHOLD
-
-    return Kernels.EnvConsts(reset_low=env.reset_low, reset_high=env.reset_high,
-                             x_threshold=X_THRESHOLD, theta_threshold=THETA_THRESHOLD,
-                             max_steps=env.max_episode_steps)
-
-
 def native_env_kind(env: object) -> int | None:
-    """The rollout kernel's env kind (``abi.ENV_*``) of a batched env, or None where the fused
-    rollout cannot step it."""
-    from symreward.envs.acrobot import BatchedAcrobot
-    from symreward.envs.mountaincar import BatchedMountainCar
-
-    kinds = ((BatchedCartPole, abi.ENV_CARTPOLE), (BatchedMountainCar, abi.ENV_MOUNTAINCAR),
-             (BatchedAcrobot, abi.ENV_ACROBOT))
-    return next((k for cls, k in kinds if isinstance(env, cls)), None)
+    """The rollout kernel's env kind (``abi.ENV_*``) of a batched env, its class's
+    ``NATIVE_KIND`` (:class:`symreward.envs.classic.BatchedClassicEnv`), or None where the
+    fused rollout cannot step it."""
+    return getattr(type(env), "NATIVE_KIND", None)
 
 
 def _rollout_env(env: object) -> tuple[int, Tensor, Tensor, Tensor, Kernels.EnvConsts]:
     """(env kind, state, elapsed, per-env constants, consts) of ``env`` for the rollout kernel,
-    which advances state and elapsed in place."""
+    which advances state and elapsed in place; the env supplies all of them
+    (``NATIVE_KIND``, ``native_rollout_views``, ``native_consts``)."""
     kind = native_env_kind(env)
     if kind is None:
         raise ValueError(f"the fused rollout cannot step {type(env).__name__}")
     state, elapsed, params = env.native_rollout_views()
-    if kind == abi.ENV_CARTPOLE:
-        return kind, state, elapsed, params, _env_consts(env)
-    consts = Kernels.EnvConsts(reset_low=env.reset_low, reset_high=env.reset_high,
-                               x_threshold=0.0, theta_threshold=0.0,
-                               max_steps=env.max_episode_steps)
-    return kind, state, elapsed, params, consts
+    return kind, state, elapsed, params, env.native_consts()
 
 
 class _Workspace:
@@ -368,8 +351,8 @@ class FusedMLPTrainer:
         with two actions as u = 0, so action 1 iff logit1 > logit0; DQN: eps = 0, so argmax Q;
         ties -> the lowest action). Runs ``chunk`` steps per call until every env has ended its
         first episode; what the autoreset starts afterwards is ignored. Returns the unshaped
-        lengths (K, n) int64 and returns (K, n) float64 (CartPole: 1 per step, so the return is
-        the length; otherwise the sum of the env's rewards). Reads the weights only: training
+        lengths (K, n) int64 and returns (K, n) float64 (an env whose reward is 1 per step,
+        ``UNIT_REWARD``, CartPole: the length; otherwise the sum of the env's rewards). Reads the weights only: training
         state is untouched. ``obs_transform``: what the policy reads of the raw observations
         (K, n, D) (PPO's normalize_obs); then one step per call, transformed in between."""
         if obs_transform is not None:
@@ -383,8 +366,8 @@ class FusedMLPTrainer:
         rand_dtype = torch.bool if O == 2 else torch.uint8
         dqn = {} if self.npa == 2 else {"rand_a": torch.zeros(chunk, K, n, dtype=rand_dtype),
                                         "eps": torch.zeros(chunk)}
-        cartpole = native_env_kind(env) == abi.ENV_CARTPOLE
-        rewards = None if cartpole else torch.empty(chunk, B)
+        unit_reward = bool(getattr(type(env), "UNIT_REWARD", False))  # return = length
+        rewards = None if unit_reward else torch.empty(chunk, B)
         lengths = torch.zeros(B, dtype=torch.int64)
         returns = torch.zeros(B, dtype=torch.float64)
         ended = torch.zeros(B, dtype=torch.bool)
@@ -404,7 +387,7 @@ class FusedMLPTrainer:
             lengths = torch.where(new, buf.lengths[first, cols], lengths)
             ended |= new
         out = lengths.view(K, n).numpy()
-        if cartpole:
+        if unit_reward:
             return out, out.astype(np.float64)
         return out, returns.view(K, n).numpy()
 

@@ -14,8 +14,8 @@ __all__ = ["train_population"]
 def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *,
                      config: PPOConfig | DQNConfig | None = None, device: str = "cpu",
                      progress: Callable[[int, int], None] | None = None,
-                     num_threads: int | None = 1, implementation: str = "auto"
-                     ) -> list[TrainingResult]:
+                     num_threads: int | None = 1, implementation: str = "auto",
+                     keep_params: bool = False) -> list[TrainingResult]:
     """Train ``len(agents)`` independent agents at once; result k depends only on
     ``(config, agents[k])`` (up to float rounding, see tests/test_rl_equivalence.py).
 
@@ -30,6 +30,8 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
             cores are shared (measured on the 2-vCPU reference machine). None leaves it alone.
         implementation: "auto" (fused C kernels on the CPU where they build, in the config's
             ``precision``) or "torch" (the reference torch implementation, fp32).
+        keep_params: put each agent's final network weights in ``TrainingResult.params``
+            (PPO: actor and critic; DQN: the online Q-network), e.g. to save the agents.
 
     Returns:
         One :class:`TrainingResult` per agent, in order.
@@ -47,7 +49,7 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
         if not isinstance(cfg, PPOConfig):
             raise TypeError("algo 'ppo' needs a PPOConfig")
         return train_ppo(agents, cfg, device=device, progress=progress, num_threads=num_threads,
-                         implementation=implementation)
+                         implementation=implementation, keep_params=keep_params)
     if algo == "dqn":
         from symreward.rl.dqn import train_dqn
 
@@ -55,5 +57,5 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
         if not isinstance(cfg, DQNConfig):
             raise TypeError("algo 'dqn' needs a DQNConfig")
         return train_dqn(agents, cfg, device=device, progress=progress, num_threads=num_threads,
-                         implementation=implementation)
+                         implementation=implementation, keep_params=keep_params)
     raise ValueError(f"algo must be 'ppo' or 'dqn', got {algo!r}")

@@ -37,6 +37,8 @@ from __future__ import annotations
 import functools
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -56,6 +58,11 @@ from symreward.rl.threads import torch_threads
 from symreward.rl.results import EpisodeTracker, TrainingResult, collect_results
 from symreward.rl.rng import AgentStreams
 from symreward.rl.shaping import PopulationShaping
+
+if TYPE_CHECKING:
+    from symreward.envs.protocol import BatchedEnv
+    from symreward.rl.normalize import Normalizer
+    from symreward.rl.ppo_impl import PPOImpl
 
 __all__ = ["train_ppo", "ppo_minibatch_grads", "build_ppo_net", "agents_spec"]
 
@@ -135,11 +142,36 @@ def train_ppo(agents: Sequence[AgentSpec], config: PPOConfig, *, device: str | t
                       _check_implementation(implementation))
 
 
-def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
-           progress: Callable[[int, int], None] | None,
+@dataclass
+class _PPORun:
+    """What one PPO training sets up before its loop: the population's environment, networks,
+    buffers, normaliser, evaluator and streams, the first observations and the preallocated
+    per-update metrics."""
+
+    seeds: list[int]
+    spec: EnvSpec
+    shaping: PopulationShaping
+    env: BatchedEnv
+    streams: AgentStreams
+    net: StackedMLP
+    impl: PPOImpl
+    tracker: EpisodeTracker
+    buf: RolloutBuffers
+    norm: Normalizer | None
+    obs_norm: Normalizer | None  # ``norm`` where it normalises observations
+    evaluator: PeriodicEvaluator | None
+    obs: Tensor  # (K, E, D), raw
+    vl_all: Tensor  # (K, num_updates) value losses
+    en_all: Tensor  # (K, num_updates) entropies
+    norm_all: Tensor | None  # (K, num_updates, statistics) the normaliser's after each update
+
+
+def _setup(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
            shaping: PopulationShaping | None, agent_group: int | None,
-           keep_params: bool, use_fused: bool) -> list[TrainingResult]:
-    K, E, T, N = len(agents), cfg.num_envs, cfg.num_steps, cfg.batch_size
+           use_fused: bool) -> _PPORun:
+    """Build everything the training loop of :func:`_train` reads, up to the first
+    observations (the initial reset, from the agents' ``init_reset`` streams)."""
+    K, E, T = len(agents), cfg.num_envs, cfg.num_steps
     seeds = [a.seed for a in agents]
     spec = agents_spec(agents)
     D, A = spec.obs_dim, spec.num_actions
@@ -170,13 +202,28 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
     obs = env.reset_states(noise0.reshape(K * E, spec.noise_dim)).view(K, E, D)
     if obs_norm is not None:
         obs_norm.observe(obs)                                       # VecNormalize.reset
-    n_mb = cfg.update_epochs * cfg.num_minibatches
     # preallocated (small long-lived allocations between big temporaries fragment the heap)
     vl_all = torch.zeros(K, cfg.num_updates, device=device)
     en_all = torch.zeros(K, cfg.num_updates, device=device)
     norm_all = (None if norm is None else
                 torch.zeros(K, cfg.num_updates, norm.snapshot().shape[1], dtype=torch.float64,
                             device=device))
+    return _PPORun(seeds, spec, shaping, env, streams, net, impl, tracker, buf, norm, obs_norm,
+                   evaluator, obs, vl_all, en_all, norm_all)
+
+
+def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
+           progress: Callable[[int, int], None] | None,
+           shaping: PopulationShaping | None, agent_group: int | None,
+           keep_params: bool, use_fused: bool) -> list[TrainingResult]:
+    """The PPO training of :func:`train_ppo`: setup, the loop of rollouts and updates, results."""
+    K, E, T, N = len(agents), cfg.num_envs, cfg.num_steps, cfg.batch_size
+    run = _setup(agents, cfg, device, shaping, agent_group, use_fused)
+    spec, env, streams, impl, buf = run.spec, run.env, run.streams, run.impl, run.buf
+    shaping, tracker, norm, obs_norm = run.shaping, run.tracker, run.norm, run.obs_norm
+    evaluator, vl_all, en_all, norm_all = run.evaluator, run.vl_all, run.en_all, run.norm_all
+    D, A, obs = spec.obs_dim, spec.num_actions, run.obs
+    n_mb = cfg.update_epochs * cfg.num_minibatches
 
     for update in range(1, cfg.num_updates + 1):
         logit_u, noise = _rollout_randomness(streams, update, T, K * E, spec.noise_dim)
@@ -187,11 +234,9 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         v_all = v_all.view(K, T + 1, E).permute(1, 0, 2)            # (T + 1, K, E)
         values, next_value = v_all[:T], v_all[T]
         obs_b, act_b = buf.xs[:T], buf.actions[:T].to(torch.float32)  # (T, K, E, D), (T, K, E)
-        if spec.is_cartpole:
-            rew_b = torch.ones(T, K, E, device=device)              # CartPole: 1 per step
-        elif buf.rewards is not None:
+        if buf.rewards is not None:
             rew_b = buf.rewards[:T].view(T, K, E)
-        else:  # the unshaped reward is a function of termination (spec.reward)
+        else:  # the unshaped reward is a function of termination (spec.reward; CartPole: 1)
             rew_b = spec.reward(buf.terminated[:T]).view(T, K, E)
         done_b = (buf.terminated[:T] | buf.truncated[:T]).view(T, K, E)
         tracker.add((update - 1) * N, rew_b, done_b, buf.lengths[:T].view(T, K, E))
@@ -224,21 +269,29 @@ def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
         if progress is not None:
             progress(update * N, cfg.num_updates * N)
 
+    return _results(run, cfg, keep_params)
+
+
+def _results(run: _PPORun, cfg: PPOConfig, keep_params: bool) -> list[TrainingResult]:
+    """The per-agent results of a finished training: episodes, per-update metrics (with the
+    normaliser's statistics), final weights where kept, shaping statistics and evaluations."""
+    N, net, norm = cfg.batch_size, run.net, run.norm
+
     def params_of(k: int) -> dict[str, np.ndarray]:
         return {**net.net_arrays(2 * k, "actor"), **net.net_arrays(2 * k + 1, "critic", out_cols=1)}
 
-    metrics = {"value_loss": vl_all.cpu().numpy().astype(np.float64),
-               "entropy": en_all.cpu().numpy().astype(np.float64)}
+    metrics = {"value_loss": run.vl_all.cpu().numpy().astype(np.float64),
+               "entropy": run.en_all.cpu().numpy().astype(np.float64)}
     if norm is not None:  # the statistics after each update; the last are the final ones
-        stats = norm_all.cpu().numpy()
+        stats = run.norm_all.cpu().numpy()
         metrics.update({name: stats[..., j]
-                        for j, name in enumerate(norm.metric_names(spec.variables))})
-    return collect_results(seeds, tracker, total_steps=cfg.num_updates * N, spec=spec,
+                        for j, name in enumerate(norm.metric_names(run.spec.variables))})
+    return collect_results(run.seeds, run.tracker, total_steps=cfg.num_updates * N, spec=run.spec,
                            steps=np.arange(1, cfg.num_updates + 1, dtype=np.int64) * N,
                            metrics=metrics,
                            params_of=params_of if keep_params else None,
-                           shaping_stats=shaping.stats(),
-                           eval_curves=None if evaluator is None else evaluator.curves(),
+                           shaping_stats=run.shaping.stats(),
+                           eval_curves=None if run.evaluator is None else run.evaluator.curves(),
                            normalization=None if norm is None else norm.state)
 
 

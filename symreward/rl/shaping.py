@@ -63,10 +63,12 @@ class PopulationShaping:
             first.setdefault(s.key, s)
         self._groups: list[_Group] = []
         if groups:
+            from symreward.envs.spec import env_name, env_spec
             from symreward.expr import compile_torch
-            from symreward.expr.pset import env_name, gp_pset
+            from symreward.expr.pset import gp_pset
 
-            pset = None if env_name(env) == "CartPole" else gp_pset("signed", env)
+            # by its name: the variables registered for it (an adapted env's renamed ones)
+            pset = gp_pset("signed", env_spec(env_name(env)))  # (CartPole: default_pset)
 
             for key, members in groups.items():
                 s = first[key]

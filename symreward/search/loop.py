@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from symreward.config import RunConfig
-from symreward.search.evaluation import Evaluator
+from symreward.backends.jobs import Evaluator
 from symreward.search.individual import (
     Individual, Operators, check_rng_state, rng_state, set_rng_state,
 )
@@ -145,6 +145,7 @@ class _Run:
         self, cfg: RunConfig, kind: Kind, store: Store, run: RunInfo, run_index: int,
         evaluator: Evaluator, on_generation: Callable[[GenerationReport], None] | None,
     ) -> None:
+        from symreward.envs.spec import env_spec
         from symreward.expr.pset import gp_pset
 
         s = cfg.search
@@ -153,7 +154,7 @@ class _Run:
         self.store = store
         self.run = run
         self.run_index = run_index
-        self.pset = gp_pset(s.division, env=cfg.env, primitives=s.primitives)
+        self.pset = gp_pset(s.division, env=env_spec(cfg.env), primitives=s.primitives)
         self.ops = Operators(
             self.pset, init_depth=(s.init_min_depth, s.init_max_depth),
             mut_depth=(s.mut_min_depth, s.mut_max_depth), max_depth=s.max_depth,
@@ -462,12 +463,20 @@ def run_study(
     :func:`_check_stored_data`) is refused before anything is written, so such a refusal leaves
     the store as it was; on any later error, the study's unfinished runs are marked ``failed``.
 
+    A new study on a sparse task first checks that its fitness can see a difference
+    (``search.signal_check``, :mod:`symreward.search.signal`).
+
     Raises:
         StoreError: see :func:`check_study` and :func:`~symreward.search.preflight.open_runs`; a fault of the store file
             (read-only, disk full, corrupt), in one line.
+        symreward.search.signal.NoSignalError: no shaping and the manual baseline both score
+            the fitness floor at this budget (nothing is written).
     """
+    from symreward.search.signal import refuse_without_signal
+
     validate_config(cfg)
     check_study(db, cfg, kind=kind, resume=resume)
+    refuse_without_signal(cfg, resume=resume)
     outer = rng_state()
     results: list[RunResult] = []
     with Store.open(db, create=True) as store:

@@ -51,7 +51,7 @@ def validate_config(cfg: RunConfig) -> None:
                           f"{', '.join(ENV_SPECS)}), got {cfg.training.backend!r}")
     for i, text in enumerate(cfg.search.seed_exprs):
         try:
-            parse_expr(text, gp_pset(cfg.search.division, env=cfg.env,
+            parse_expr(text, gp_pset(cfg.search.division, env=spec,
                                      primitives=cfg.search.primitives))
         except ExprError as exc:
             raise ConfigError(f"search.seed_exprs[{i}]", f"{text!r}: {exc}") from None

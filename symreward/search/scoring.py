@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from symreward.backends.jobs import CurveSource, Evaluator, TrainJob
 from symreward.canonical import canonical_key
 from symreward.config import RunConfig
 from symreward.fitness import FitnessResult, LearningCurve, domain_states, learning_curve, score
-from symreward.search.evaluation import CurveSource, Evaluator, TrainJob
 from symreward.search.paired import SeedSummary, curve_score, function_penalty, summarize_seeds
 from symreward.search.racing import race
 from symreward.search.seeds import common_seeds, train_seed
@@ -117,8 +117,8 @@ class Scorer:
         from symreward.expr.pset import gp_pset
 
         self.spec = env_spec(cfg.env)
-        # CartPole evaluates with the default set, as before specs existed
-        self.pset = None if self.spec.is_cartpole else gp_pset("signed", self.spec)
+        # (CartPole's is the default set, expr.pset.default_pset, as before specs existed)
+        self.pset = gp_pset("signed", self.spec)
 
     def _reusable(self, keys: Sequence[str], *, run_only: bool) -> dict[str, StoredResult]:
         """Stored results for ``keys`` (:meth:`Store.find_reusable`), each checked before it is
@@ -155,7 +155,7 @@ class Scorer:
         from symreward.expr import parse_expr
         from symreward.expr.pset import gp_pset
 
-        ind = Individual(list(parse_expr("0", gp_pset(self.cfg.search.division, env=self.cfg.env))))
+        ind = Individual(list(parse_expr("0", gp_pset(self.cfg.search.division, env=self.spec))))
         ind.operator = BASELINE
         return ind
 
@@ -183,32 +183,11 @@ class Scorer:
         if seeds is not None and f.relative:
             members.append(self._baseline())
         reuse = "off" if fresh else self.cfg.search.reuse
-        keys = [canonical_key(ind, division=self.cfg.search.division,
-                              env=None if self.spec.is_cartpole else self.spec) for ind in members]
-        stored = {}
-        if reuse != "off":
-            stored = self._reusable(keys[:len(pop)], run_only=reuse == "run")
-        first: dict[str, int] = {}
-        plan: list[tuple[str, Any]] = []
-        for i, key in enumerate(keys):
-            if i < len(pop) and key in stored:
-                plan.append(("stored", stored[key]))
-            elif i < len(pop) and reuse != "off" and key in first:
-                plan.append(("batch", first[key]))
-            else:  # (the baseline is always trained, on this generation's seeds)
-                first.setdefault(key, i)
-                plan.append(("train", i))
-        train = [i for i, (how, _) in enumerate(plan) if how == "train"]
-
-        self._trainings, self._wall = 0, 0.0
-        if seeds is None:
-            got = self._train([TrainJob(members[i], train_seed(run_seed, generation, i))
-                               for i in train])
-            results = {i: [r] for i, r in zip(train, got)}
-            reached: dict[int, int] = {}
-        else:
-            results, reached = self._train_on(members, train, seeds, racing,
-                                              baseline=len(members) > len(pop))
+        keys = [canonical_key(ind, division=self.cfg.search.division, env=self.spec)
+                for ind in members]
+        plan = self._plan(keys, len(pop), reuse)
+        results, reached = self._train_plan(members, plan, len(pop), generation, run_seed,
+                                            seeds, racing)
         baseline_scores = None
         if len(members) > len(pop):  # the baseline's curve scores: the others' reference
             baseline_scores = self._curve_scores(members[-1], results[len(pop)])
@@ -233,20 +212,47 @@ class Scorer:
                     curve=curve, components=components, fitness=fitness,
                     wall_time_s=per_job * len(mine), trained=True,
                 ))
-            elif how == "batch":
-                src = records[ref]
-                records.append(EvaluationRecord(
-                    **common, train_seed=src.train_seed, curve=src.curve,
-                    components=src.components, fitness=src.fitness, wall_time_s=0.0,
-                    trained=False, reused_from_batch=ref,
-                ))
             else:
-                records.append(EvaluationRecord(
-                    **common, train_seed=ref.train_seed, curve=ref.curve,
-                    components=ref.components, fitness=ref.fitness, wall_time_s=0.0,
-                    trained=False, reused_from=ref.eval_id,
-                ))
+                records.append(_reused_record(common, how, ref, records))
         return records, self._trainings, self._wall
+
+    def _plan(self, keys: Sequence[str], n_pop: int, reuse: str) -> list[tuple[str, Any]]:
+        """How each member (canonical ``keys``; the first ``n_pop`` the population's) gets its
+        result: ``("stored", StoredResult)``, ``("batch", index of the earlier member with its
+        key)`` or ``("train", its own index)``.
+
+        Raises:
+            StoreError: a stored result to reuse that cannot be read (:meth:`_reusable`).
+        """
+        stored = {}
+        if reuse != "off":
+            stored = self._reusable(keys[:n_pop], run_only=reuse == "run")
+        first: dict[str, int] = {}
+        plan: list[tuple[str, Any]] = []
+        for i, key in enumerate(keys):
+            if i < n_pop and key in stored:
+                plan.append(("stored", stored[key]))
+            elif i < n_pop and reuse != "off" and key in first:
+                plan.append(("batch", first[key]))
+            else:  # (the baseline is always trained, on this generation's seeds)
+                first.setdefault(key, i)
+                plan.append(("train", i))
+        return plan
+
+    def _train_plan(self, members: Sequence[Individual], plan: Sequence[tuple[str, Any]],
+                    n_pop: int, generation: int, run_seed: int, seeds: Sequence[int] | None,
+                    racing: Sequence[int]) -> tuple[dict[int, list[CurveSource]], dict[int, int]]:
+        """Train the members ``plan`` trains (resetting :attr:`_trainings` and :attr:`_wall`):
+        each on its :func:`train_seed` without ``seeds``, else on ``seeds`` (:meth:`_train_on`,
+        the baseline beside the population where ``members`` has more than ``n_pop``). Returns
+        the results of each trained member and, raced, the rung each reached."""
+        train = [i for i, (how, _) in enumerate(plan) if how == "train"]
+        self._trainings, self._wall = 0, 0.0
+        if seeds is None:
+            got = self._train([TrainJob(members[i], train_seed(run_seed, generation, i))
+                               for i in train])
+            return {i: [r] for i, r in zip(train, got)}, {}
+        return self._train_on(members, train, seeds, racing, baseline=len(members) > n_pop)
 
     def _train(self, jobs: Sequence[TrainJob]) -> list[CurveSource]:
         """One batch through the evaluator, counted in :attr:`_trainings` and :attr:`_wall`,
@@ -364,6 +370,24 @@ class Scorer:
                       for k in fits[0].components}
         components.update(summary.components())
         return curve_json, components, self._selection_score(summary)
+
+
+def _reused_record(common: dict[str, Any], how: str, ref: Any,
+                   records: Sequence[EvaluationRecord]) -> EvaluationRecord:
+    """The record of a member that takes over a result: of the earlier member ``records[ref]``
+    of this generation (``how == "batch"``) or of the stored result ``ref``."""
+    if how == "batch":
+        src = records[ref]
+        return EvaluationRecord(
+            **common, train_seed=src.train_seed, curve=src.curve,
+            components=src.components, fitness=src.fitness, wall_time_s=0.0,
+            trained=False, reused_from_batch=ref,
+        )
+    return EvaluationRecord(
+        **common, train_seed=ref.train_seed, curve=ref.curve,
+        components=ref.components, fitness=ref.fitness, wall_time_s=0.0,
+        trained=False, reused_from=ref.eval_id,
+    )
 
 
 def generation_stats(records: Sequence[EvaluationRecord]) -> dict[str, Any]:

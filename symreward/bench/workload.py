@@ -1,6 +1,6 @@
 """What a throughput measurement trains: its agents (:func:`bench_agents`) and their config
-(:func:`bench_config`), shared by the one-core figures (:mod:`symreward.rl.bench`) and the
-whole-machine ones (:mod:`symreward.rl.bench_parallel`)."""
+(:func:`bench_config`), shared by the one-core figures (:mod:`symreward.bench.training`) and the
+whole-machine ones (:mod:`symreward.bench.parallel`)."""
 
 from __future__ import annotations
 

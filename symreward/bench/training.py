@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import platform
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -11,14 +12,14 @@ from typing import Any
 
 import torch
 
+from symreward.bench.flops import dqn_flops_per_step, ppo_flops_per_step
+from symreward.bench.parallel import machine_pool, processes_for
+from symreward.bench.workload import bench_agents, bench_config
 from symreward.provenance import cpu_has_bf16_matmul
-from symreward.rl.bench_parallel import machine_pool, processes_for
-from symreward.rl.bench_setup import bench_agents, bench_config
 from symreward.rl.config import DQNConfig, EvalConfig, PPOConfig
-from symreward.rl.flops import dqn_flops_per_step, ppo_flops_per_step
 
 __all__ = ["gemm_rate", "bf16_gemm_hardware", "training_rate", "default_steps", "bench_config", "eval_overhead",
-           "full_length_eval_time", "bench_agents"]
+           "full_length_eval_time", "bench_agents", "run_bench", "describe_machine"]
 
 
 def gemm_rate(*, n: int = 1024, windows: int = 5, window_s: float = 0.05, device: str = "cpu",
@@ -184,7 +185,7 @@ def eval_overhead(algo: str, agents: int, steps: int, *, device: str = "cpu",
 
 
 def flops_per_step(algo: str, env: str | None = None) -> dict[str, float]:
-    """Matmul FLOPs per agent env-step of the default networks (see symreward.rl.flops) with
+    """Matmul FLOPs per agent env-step of the default networks (see symreward.bench.flops) with
     ``env``'s observation and action widths (None: CartPole's)."""
     sizes: dict[str, int] = {}
     if env is not None:
@@ -231,7 +232,7 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     Each row is the one-core figure (this process, one torch thread) and, on the CPU with
     ``cpus`` > 1 (default: the usable CPUs), the whole-machine figure under
     ``row["whole_machine"]``: the same training with the K agents split over ``min(cpus, K)``
-    worker processes, aggregate env-steps/s (:mod:`symreward.rl.bench_parallel`), or None
+    worker processes, aggregate env-steps/s (:mod:`symreward.bench.parallel`), or None
     where K = 1; ``out["whole_machine"]`` holds the usable CPUs, ``cpus``, the processes
     started and the 1-minute load average at the start and the end (None where the system has
     none). One-core and whole-machine measurements alternate, so a shared machine's drift hits
@@ -251,8 +252,9 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     from symreward.backends import usable_cpus
     from symreward.envs.spec import env_spec
 
-    spec = env_spec(env) if env is not None else None
-    env = None if spec is None or spec.is_cartpole else spec.name
+    # None: the default environment, CartPole, the one the other environments' rows are
+    # measured against (a name of it, a variant's too, measures it as None does)
+    env = None if env is None else env_spec(env).stored_name()
 
     usable = usable_cpus()
     cpus = usable if cpus is None else cpus
@@ -267,26 +269,10 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     out.update({algo: [] for algo in algos})
     gemms: list[tuple[float, float | None]] = []
     try:
-        gemms.append(_gemm_rates(device, bf16))
-        with contextlib.ExitStack() as stack:
-            pool = stack.enter_context(machine_pool(processes)) if spread else None
-            for algo in algos:
-                for k in agents:
-                    gemms.append(_gemm_rates(device, bf16))
-                    n = steps if steps is not None else default_steps(algo, k)
-                    row = _measure_row(algo, k, n, repeats, device=device, env=env, pool=pool,
-                                       precision=precision, implementation=implementation)
-                    out[algo].append(row)
-                    if on_result is not None:
-                        on_result(algo, row)
-        gemms.append(_gemm_rates(device, bf16))
-        if eval_agents > 0 and env is None:
-            out["eval_overhead"] = {
-                algo: eval_overhead(algo, eval_agents,
-                                    steps if steps is not None else default_steps(algo, eval_agents),
-                                    device=device, precision=precision,
-                                    implementation=implementation, repeats=repeats)
-                for algo in algos}
+        _measure(out, gemms, agents=agents, steps=steps, repeats=repeats, algos=algos,
+                 device=device, on_result=on_result, precision=precision,
+                 implementation=implementation, eval_agents=eval_agents, env=env, bf16=bf16,
+                 processes=processes if spread else None)
     except KeyboardInterrupt:
         out["interrupted"] = True
         out.pop("eval_overhead", None)
@@ -296,6 +282,37 @@ def run_bench(*, agents: Sequence[int], steps: int | None, repeats: int, algos: 
     out["implementation"] = describe_implementation(device, precision, implementation, env=env)
     out["whole_machine"]["load_average_end"] = _load_average()
     return out
+
+
+def _measure(out: dict[str, Any], gemms: list[tuple[float, float | None]], *,
+             agents: Sequence[int], steps: int | None, repeats: int, algos: Sequence[str],
+             device: str, on_result: Callable[[str, dict[str, Any]], None] | None,
+             precision: str, implementation: str, eval_agents: int, env: str | None,
+             bf16: bool, processes: int | None) -> None:
+    """The measurements of :func:`run_bench`, each put into ``out`` (the rows, the evaluation
+    overhead) and ``gemms`` (the GEMM timings) as soon as it is taken, so that an interruption
+    keeps what was measured. ``processes``: the whole machine's worker processes (None: no
+    whole-machine figures)."""
+    gemms.append(_gemm_rates(device, bf16))
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(machine_pool(processes)) if processes is not None else None
+        for algo in algos:
+            for k in agents:
+                gemms.append(_gemm_rates(device, bf16))
+                n = steps if steps is not None else default_steps(algo, k)
+                row = _measure_row(algo, k, n, repeats, device=device, env=env, pool=pool,
+                                   precision=precision, implementation=implementation)
+                out[algo].append(row)
+                if on_result is not None:
+                    on_result(algo, row)
+    gemms.append(_gemm_rates(device, bf16))
+    if eval_agents > 0 and env is None:
+        out["eval_overhead"] = {
+            algo: eval_overhead(algo, eval_agents,
+                                steps if steps is not None else default_steps(algo, eval_agents),
+                                device=device, precision=precision,
+                                implementation=implementation, repeats=repeats)
+            for algo in algos}
 
 
 def _measure_row(algo: str, k: int, n: int, repeats: int, *, device: str, env: str | None,
@@ -351,3 +368,20 @@ def _ceiling(gemms: Sequence[tuple[float, float | None]], device: str, algos: Se
                 row["fraction_of_bf16_ceiling"] = (row["env_steps_per_s"]
                                                    / ceiling[algo]["env_steps_per_s_bf16"])
     return ceiling
+
+
+def describe_machine(device: str) -> dict[str, Any]:
+    """What ``symreward bench`` adds to a :func:`run_bench` result as ``machine``: the platform,
+    the processor, torch's version and intra-op threads, ``device`` and the 1-, 5- and
+    15-minute load averages now (None where the system has none)."""
+    return {"platform": platform.platform(), "processor": platform.processor(),
+            "torch": torch.__version__, "threads": torch.get_num_threads(),
+            "device": device, "load_average": _load_averages()}
+
+
+def _load_averages() -> list[float] | None:
+    """The 1-, 5- and 15-minute load averages now (None where the system has none)."""
+    try:
+        return list(os.getloadavg())
+    except OSError:
+        return None

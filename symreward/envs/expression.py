@@ -10,9 +10,13 @@
 1 - Abs(theta)
 
 The text is data: it is read by the whitelist parser (:func:`symreward.expr.parse_expr`), never
-evaluated as code. The callables compute the protected operators of :mod:`.primitives`
-(finite for every input), exactly what training uses; the sympy form is the plain mathematics
-(``div`` as ``/``, ``log(a)`` as ``log(|a|)``), equal to it away from the protections.
+evaluated as code. The callables compute the protected operators of
+:mod:`symreward.expr.primitives` (finite for every input), exactly what training uses; the sympy
+form is the plain mathematics (``div`` as ``/``, ``log(a)`` as ``log(|a|)``), equal to it away
+from the protections.
+
+It lives with the environments, above the expression language: it takes an environment's name
+and reads with that environment's variables (:func:`symreward.envs.spec.env_spec`).
 """
 
 from __future__ import annotations
@@ -22,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ExprError
-from .names import ACTION_NAME
+from symreward.expr.errors import ExprError
+from symreward.expr.names import ACTION_NAME
 
 __all__ = ["Expression"]
 
@@ -32,7 +36,7 @@ def _env_of(env: Any) -> str | None:
     """A spec name other than CartPole's, or None (CartPole, or not given)."""
     if env is None:
         return None
-    from .pset import env_name
+    from symreward.envs.spec import env_name
 
     name = env_name(env)
     return None if name == "CartPole" else name
@@ -52,22 +56,24 @@ class Expression:
     """
 
     def __init__(self, text: str, *, env: Any = None) -> None:
-        from .parser import parse_expr
-        from .pset import reading_pset, state_variables
+        from symreward.envs.spec import env_spec
+        from symreward.expr.parser import parse_expr
+        from symreward.expr.pset import reading_pset, state_variables
 
         self.env = _env_of(env)
+        spec = None if self.env is None else env_spec(self.env)
         try:
-            tree = parse_expr(text, reading_pset(env=self.env))
-            self._pset = reading_pset(env=self.env)
+            tree = parse_expr(text, reading_pset(env=spec))
+            self._pset = reading_pset(env=spec)
         except ExprError as first:
             try:  # a tree over the action as well
-                tree = parse_expr(text, reading_pset(with_action=True, env=self.env))
-                self._pset = reading_pset(with_action=True, env=self.env)
+                tree = parse_expr(text, reading_pset(with_action=True, env=spec))
+                self._pset = reading_pset(with_action=True, env=spec)
             except ExprError:
                 raise first from None
         self.tree = tree
         self.state_variables: tuple[str, ...] = state_variables(self._pset)
-        from .tree import variables_used
+        from symreward.expr.tree import variables_used
 
         uses_action = ACTION_NAME in variables_used(tree)
         self.variables: tuple[str, ...] = self.state_variables + (
@@ -88,19 +94,19 @@ class Expression:
     # -- forms ---------------------------------------------------------------------------------
     @property
     def prefix(self) -> str:
-        from .printing import to_prefix
+        from symreward.expr.printing import to_prefix
 
         return to_prefix(self.tree)
 
     @property
     def infix(self) -> str:
-        from .printing import to_infix
+        from symreward.expr.printing import to_infix
 
         return to_infix(self.tree)
 
     @property
     def latex(self) -> str:
-        from .printing import to_latex
+        from symreward.expr.printing import to_latex
 
         return to_latex(self.tree)
 
@@ -110,14 +116,14 @@ class Expression:
 
     @property
     def depth(self) -> int:
-        from .tree import tree_depth
+        from symreward.expr.tree import tree_depth
 
         return tree_depth(self.tree)
 
     def simplified(self, timeout_s: float = 2.0) -> str | None:
         """The time-boxed sympy simplification (:func:`symreward.expr.simplify_tree`), or None
         where it timed out, failed or disagreed with the tree."""
-        from .symbolic import simplify_tree
+        from symreward.expr.symbolic import simplify_tree
 
         return simplify_tree(self.tree, timeout_s=timeout_s).simplified
 
@@ -142,14 +148,14 @@ class Expression:
         ``evaluate`` sympy canonicalises while building; ``evaluate=False`` mirrors the tree
         node for node (instant on any tree; sympy's evaluation can take long on adversarial
         ones such as ``9 ** 9 ** 9``)."""
-        from .symbolic import to_sympy
+        from symreward.expr.symbolic import to_sympy
 
         return to_sympy(self.tree, evaluate=evaluate)
 
     def _bind(self, args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> dict[str, Any]:
         """Positional and keyword arguments as variable -> value; variables the tree does not
         use may be left out (they count as 0)."""
-        from .tree import variables_used
+        from symreward.expr.tree import variables_used
 
         if len(args) > len(self.variables):
             raise TypeError(f"takes at most {len(self.variables)} arguments "
@@ -171,7 +177,7 @@ class Expression:
         """``f(x, v, theta, omega)`` (one argument per variable, positional or by name; arrays
         broadcast together, variables the tree does not use may be left out) -> float64 array
         of the broadcast shape: the protected operators, as training computes them."""
-        from .evaluate import evaluate_numpy
+        from symreward.expr.evaluate import evaluate_numpy
 
         tree, pset, states_names = self.tree, self._pset, self.state_variables
 
@@ -198,7 +204,7 @@ class Expression:
         (:func:`symreward.expr.compile_torch`)."""
         import torch
 
-        from .evaluate import compile_torch
+        from symreward.expr.evaluate import compile_torch
 
         run = compile_torch(self.tree, self._pset)
         states_names = self.state_variables

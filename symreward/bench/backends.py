@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["BackendTiming", "measure_backends", "generation_jobs"]
+__all__ = ["BackendTiming", "choose_backends", "measure_backends", "generation_jobs"]
 
 
 @dataclass
@@ -37,13 +38,32 @@ class BackendTiming:
         return asdict(self)
 
 
+def choose_backends(requested: Sequence[str]) -> tuple[list[str], dict[str, str]]:
+    """The backends to measure, in order, and those left out with why: ``requested`` (none:
+    all of :data:`symreward.backends.BACKENDS`, ray only where it is installed), with
+    ``inprocess`` first where it is missing, the reference the others are checked against."""
+    from symreward.backends import BACKENDS
+
+    chosen = list(dict.fromkeys(requested or BACKENDS))
+    skipped = {}
+    if not requested and "ray" in chosen:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            chosen.remove("ray")
+            skipped["ray"] = "not installed (pip install 'symreward[ray]')"
+    if "inprocess" not in chosen:
+        chosen.insert(0, "inprocess")  # the reference the others are checked against
+    return chosen, skipped
+
+
 def generation_jobs(n: int, *, seed: int, generation: int = 0) -> list[Any]:
     """``n`` random candidates (the search's ``genHalfAndHalf``, depth 1-3) with the seeds the
     search would give them in ``generation`` of a run with ``seed``."""
     import random
 
+    from symreward.backends.jobs import TrainJob
     from symreward.expr import default_pset
-    from symreward.search.evaluation import TrainJob
     from symreward.search.individual import Operators, rng_state, set_rng_state
     from symreward.search.loop import train_seed
 

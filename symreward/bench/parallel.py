@@ -18,7 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
-from symreward.rl.bench_setup import bench_agents, bench_config
+from symreward.bench.workload import bench_agents, bench_config
 
 __all__ = ["split_agents", "MachinePool", "machine_pool", "processes_for", "train_share"]
 
