@@ -57,6 +57,15 @@ def _mde(r: Record) -> Any:
     return r.get("mde_speedup") if r.get("mde_speedup") is not None else "none"
 
 
+#: Columns the convergence comparisons, their power and the primary comparisons share.
+_TEST_WHY = C("test", "test (why)", latex="test (why)", text=describe_test, value=describe_test,
+              width=0.16, shared=True)
+_SPEEDUP_MEDIAN = C("speedup_median", "speedup (median) [95% CI]",
+                    latex="speedup (median)\n[95% CI]", kind="num", value=speedup_cell("median"))
+_MDE_SPEEDUP = C("mde_speedup", "min. detectable speedup", latex="min. detectable\nspeedup",
+                 kind="num", text=_mde_text, value=_mde)
+
+
 def _comparisons(name: str, records: Callable[[Mapping[str, Any]], Sequence[Record]],
                  caption: str, *, by_measure: bool) -> TableSpec:
     """The comparisons of pairs of groups (evolution; training, per measure)."""
@@ -137,14 +146,12 @@ CONVERGENCE_COMPARISONS = TableSpec(
         C("base", latex="base", text=named("base"), value=member("base")),
         C("new", latex="new", text=named("new"), value=member("new")),
         C("floor", "floor (steps)"),
-        C("test", "test (why)", latex="test (why)", text=describe_test, value=describe_test,
-          width=0.16, shared=True),
+        _TEST_WHY,
         C("p"), C("p_holm", latex="p\n(Holm)", kind="p"),
         C("holm", "Holm family", latex="Holm family", text=holm_text, value=holm_text,
           shared=True),
         C("logrank_z"), C("logrank_p"), C("logrank_p_holm"),
-        C("speedup_median", "speedup (median) [95% CI]", latex="speedup (median)\n[95% CI]",
-          kind="num", value=speedup_cell("median")),
+        _SPEEDUP_MEDIAN,
         C("max_speedup_median_text", "max shown (median)", latex="max\nshown", kind="num",
           value=_limit("median")),
         C("speedup_ert", "speedup (ERT) [95% CI]", latex="speedup (ERT)\n[95% CI]", kind="num",
@@ -182,8 +189,7 @@ CONVERGENCE_POWER = TableSpec(
         C("holm", latex="Holm family", value=holm_text, shared=True, terminal=False),
         C("mde_level", "alpha / m (Bonferroni)", latex="alpha / m", kind="num"),
         C("mde_power", "power", latex="power", kind="rate", shared=True),
-        C("mde_speedup", "min. detectable speedup", latex="min. detectable\nspeedup",
-          kind="num", text=_mde_text, value=_mde),
+        _MDE_SPEEDUP,
         C("mde_method", "method", latex="method", shared=True)),
     caption="Minimum detectable speedup of each convergence comparisons table: the smallest "
             "speedup over the base group its test detects with 80% power at alpha / m, m the "
@@ -228,16 +234,13 @@ PRIMARY_COMPARISONS = TableSpec(
         C("metric"),
         C("new", "arm", latex="arm", text=named("new"), value=member("new")),
         C("base", "reference", latex="reference", text=named("base"), value=member("base")),
-        C("test", "test (why)", latex="test (why)", text=describe_test, value=describe_test,
-          width=0.16, shared=True),
+        _TEST_WHY,
         C("n_pairs", "pairs", latex="pairs", kind="int"),
-        C("speedup_median", "speedup (median) [95% CI]", latex="speedup (median)\n[95% CI]",
-          kind="num", value=speedup_cell("median")),
+        _SPEEDUP_MEDIAN,
         C("p_holm", "p (Holm, primary)", latex="p\n(Holm)", kind="p"),
         C("tost_p_holm", "TOST p (Holm)", latex="TOST p\n(Holm)", kind="p", value=_tost),
         C("tost_margin", "TOST margin", latex="TOST\nmargin", kind="rate", shared=True),
-        C("mde_speedup", "min. detectable speedup", latex="min. detectable\nspeedup",
-          kind="num", text=_mde_text, value=_mde),
+        _MDE_SPEEDUP,
         C("verdict", "verdict", latex="verdict")),
     caption="Primary comparisons, registered in the experiment's definition before it ran "
             "(symreward experiment show NAME): steps to threshold under the registered metric "

@@ -73,6 +73,10 @@ def commands_page() -> str:
     for ctx, cmd in entries:
         path = ctx.command_path
         level = "##" if ctx.parent is None or ctx.parent.parent is None else "###"
+        # click (>= 8.1.8) caches a command's help option on first use; a command first
+        # invoked on its own (tests do) would keep plain --help: rebuild it under this context
+        if hasattr(cmd, "_help_option"):
+            cmd._help_option = None
         with ctx:
             text = cmd.get_help(ctx)
         lines += [f"{level} `{path}`", "", "```text", text.rstrip(), "```", ""]

@@ -157,3 +157,16 @@ def test_the_design_rooms_exist() -> None:
     assert len(named) >= 14
     for path in named:
         assert (ROOT / path.rstrip("/")).exists(), f"docs/design.md names {path}, which is gone"
+
+
+def test_the_reference_does_not_depend_on_which_command_ran_first() -> None:
+    """click caches a command's help option on first use: a command invoked on its own first
+    (as tests do) must still be documented with the group's -h, --help."""
+    from click.testing import CliRunner
+
+    from symreward.analysis.commands import analyze
+
+    CliRunner().invoke(analyze, ["--help"])
+    gen = _generator()
+    commands = [render for path, render in gen.PAGES.items() if path.name == "commands.md"]
+    assert commands and "  --help                          Show" not in commands[0]()
