@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The exact commands that produced artifacts/ (run from the repository root with the venv active).
-# Usage: artifacts/reproduce.sh [b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|analyze|all]
+# Usage: artifacts/reproduce.sh [b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|zoo|budgets|analyze|all]
 # Stores go to $DIR (default /tmp/symreward-repro), never into the repository; every stage
 # takes --resume, so a killed stage continues where it stopped, across sessions.
 # Wall times: the 2-core development machine, each chain pinned to one core (taskset -c N) while
@@ -68,6 +68,21 @@ v23() {  # V again on today's pipeline (issue 23), its default size with the pai
   symreward experiment run V --db "$DIR/v23.db" --resume
   export_store v23 v23
 }
+zoo() {  # issue 24: unshaped PPO and DQN at the RL Zoo's settings and budgets, 10 seeds, one
+  # greedy evaluation of 100 episodes at the end, against the Zoo's benchmark.md. PPO 1.5-2 min
+  # per env; DQN Acrobot ~20 min, MountainCar ~15 min (one core each), 2026-12-22, commit 37d1084.
+  for cell in "Acrobot-v1 ppo 999424" "MountainCar-v0 ppo 999936" "Acrobot-v1 dqn 100000" \
+              "MountainCar-v0 dqn 120000"; do
+    set -- $cell
+    [ -f "$DIR/zoo/$1_$2/config.json" ] || symreward train --env "$1" --algo "$2" --seeds 0-9 \
+      --steps "$3" --eval-every "$3" --eval-episodes 100 --out "$DIR/zoo/$1_$2" --json > /dev/null
+  done
+  python artifacts/zoo_table.py "$DIR/zoo" --out "$OUT/zoo"
+}
+budgets() {  # issue 24: the fitness budgets with signal (artifacts/signal_budgets.py), 5 seeds per
+  # arm; resumes cell by cell. PPO ~3 min per env, DQN 15-25 min per env, one core.
+  python artifacts/signal_budgets.py --out "$OUT/signal_budgets" --seeds 5
+}
 analyze() {
   for s in b:b_ppo b_dqn:b_dqn c_evolved:c_evolved c_thesis:c_thesis a:a d_ppo:d_ppo \
            d_dqn_mc:d_dqn_mc d_dqn_ac:d_dqn_ac; do
@@ -76,7 +91,7 @@ analyze() {
   python artifacts/results_table.py > "$OUT/results.txt"
 }
 case "${1:-all}" in
-  b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|analyze) "$1" ;;
+  b_ppo|b_dqn|c_evolved|c_thesis|a|d_ppo|d_dqn|measurements|v23|zoo|budgets|analyze) "$1" ;;
   all) (b_ppo; b_dqn; c_evolved; c_thesis) & (a; d_ppo; d_dqn) & wait; analyze ;;
   *) echo "unknown stage: $1" >&2; exit 2 ;;
 esac

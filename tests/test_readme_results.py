@@ -16,6 +16,7 @@ targets of Markdown links. Numbers are compared as values (``47,500`` = ``47500`
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -126,3 +127,12 @@ def test_the_readme_headline_table_is_the_results_verdicts() -> None:
         assert len(cells) == 3, row
         for verdict in re.findall(r"\*\*([^*]+)\*\*", cells[2]):
             assert f"**{verdict}**" in results, f"verdict {verdict!r} is not the results page's"
+
+
+def test_readme_quotes_the_zoo_table_as_exported() -> None:
+    """The README's RL Zoo reproduction is artifacts/zoo/table.md, as artifacts/zoo_table.py
+    wrote it from the stored runs (artifacts/reproduce.sh zoo)."""
+    table = (ROOT / "artifacts" / "zoo" / "table.md").read_text()
+    summary = json.loads((ROOT / "artifacts" / "zoo" / "summary.json").read_text())
+    assert table in README.read_text()
+    assert len(summary["rows"]) == 4 and table.count("\n") == 2 + len(summary["rows"])

@@ -114,8 +114,10 @@ _MOUNTAINCAR_BUDGETS = MappingProxyType({
     "dqn": MappingProxyType({"training.phases": 128, "training.dqn_phase_steps": 256}),
 })
 #: Acrobot: PPO at 16 phases (65,536 steps; at D's earlier 6 phases 2 of 5 seeds of each arm
-#: sat at the floor and the difference was within its error); DQN keeps D's 6 phases
-#: (24,576 steps) until its cell is measured.
+#: sat at the floor and the difference was within its error). DQN tells the two apart from the
+#: first phase on (4,096 steps: manual - none 72, SE 6; at 6 phases 347, SE 28); it keeps D's 6
+#: phases (24,576 steps), so its fitness still reads a learning curve (forgetting and
+#: volatility need more than one phase).
 _ACROBOT_BUDGETS = MappingProxyType({
     "ppo": MappingProxyType({"training.phases": 16}),
     "dqn": MappingProxyType({"training.phases": 6, "training.dqn_phase_steps": 4096}),
