@@ -77,7 +77,7 @@ zoo() {  # issue 24: unshaped PPO and DQN at the RL Zoo's settings and budgets, 
     [ -f "$DIR/zoo/$1_$2/config.json" ] || symreward train --env "$1" --algo "$2" --seeds 0-9 \
       --steps "$3" --eval-every "$3" --eval-episodes 100 --out "$DIR/zoo/$1_$2" --json > /dev/null
   done
-  python artifacts/zoo_table.py "$DIR/zoo" --out "$OUT/zoo"
+  python artifacts/zoo_table.py "$DIR/zoo" --out "$OUT/zoo" --commit "$(git rev-parse --short HEAD)"
 }
 budgets() {  # issue 24: the fitness budgets with signal (artifacts/signal_budgets.py), 5 seeds per
   # arm; resumes cell by cell. PPO ~3 min per env, DQN 15-25 min per env, one core.

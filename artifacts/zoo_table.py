@@ -79,6 +79,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", type=Path)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--commit", default=None,
+                        help="the commit the runs were made with (recorded in summary.json)")
     args = parser.parse_args()
     cells = [cell(args.runs / f"{env}_{algo}") for env, algo in ZOO
              if (args.runs / f"{env}_{algo}" / "config.json").exists()]
@@ -89,7 +91,8 @@ def main() -> None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table.md").write_text(text)
         (args.out / "summary.json").write_text(json.dumps(
-            {"source": "rl-baselines3-zoo benchmark.md (2026-04-23, 2.9.0a2)", "rows": rows,
+            {"source": "rl-baselines3-zoo benchmark.md (2026-04-23, 2.9.0a2)",
+             "commit": args.commit, "rows": rows,
              "cells": cells}, indent=1) + "\n")
 
 
