@@ -61,6 +61,7 @@ __all__ = [
     "LearningCurve",
     "FitnessResult",
     "learning_curve",
+    "result_curve",
     "domain_states",
     "domain_penalty",
     "const_penalty",
@@ -143,6 +144,19 @@ def learning_curve(
         curve[p] = last
     steps = (np.arange(n_phases, dtype=np.int64) + 1) * phase_steps
     return LearningCurve(steps=steps, mean_length=curve, measure=measure)
+
+
+def result_curve(result: Any, spec: Any, *, phase_steps: int, n_phases: int) -> LearningCurve:
+    """The learning curve of one training result under an environment spec's measure: unshaped
+    returns from the spec's ``worst_return`` for the return measure (MountainCar, Acrobot),
+    lengths from 0 otherwise (CartPole). ``result`` has ``episode_end_steps`` and
+    ``episode_lengths`` / ``episode_returns`` (E,)."""
+    if spec.measure == "return":
+        return learning_curve(result.episode_end_steps, result.episode_returns,
+                              phase_steps=phase_steps, n_phases=n_phases,
+                              initial=spec.worst_return, measure="return")
+    return learning_curve(result.episode_end_steps, result.episode_lengths,
+                          phase_steps=phase_steps, n_phases=n_phases)
 
 
 def domain_states(

@@ -22,7 +22,7 @@ import numpy as np
 from symreward.backends.jobs import CurveSource, Evaluator, TrainJob
 from symreward.canonical import canonical_key
 from symreward.config import RunConfig
-from symreward.fitness import FitnessResult, LearningCurve, domain_states, learning_curve, score
+from symreward.fitness import FitnessResult, LearningCurve, domain_states, result_curve, score
 from symreward.search.paired import SeedSummary, curve_score, function_penalty, summarize_seeds
 from symreward.search.racing import race
 from symreward.search.seeds import common_seeds, train_seed
@@ -308,13 +308,7 @@ class Scorer:
     def _curve(self, res: CurveSource) -> LearningCurve:
         """The learning curve of one training result (unshaped returns on the sparse tasks)."""
         t = self.cfg.training
-        if self.spec.measure == "return":
-            return learning_curve(
-                res.episode_end_steps, res.episode_returns, phase_steps=t.phase_steps,
-                n_phases=t.phases, initial=self.spec.worst_return, measure="return",
-            )
-        return learning_curve(res.episode_end_steps, res.episode_lengths,
-                              phase_steps=t.phase_steps, n_phases=t.phases)
+        return result_curve(res, self.spec, phase_steps=t.phase_steps, n_phases=t.phases)
 
     def _fit(self, ind: Individual, res: CurveSource, curve: LearningCurve | None = None
              ) -> FitnessResult:

@@ -54,17 +54,10 @@ def phase_curves(results: Sequence[Any], *, spec: Any, phase_steps: int, phases:
                  ) -> np.ndarray:
     """(S, phases) the fitness learning curves of S training results (the measure is the
     environment's: unshaped returns here, lengths for CartPole), as the search computes them."""
-    from symreward.fitness import learning_curve
+    from symreward.fitness import result_curve
 
-    rows = []
-    for r in results:
-        if spec.measure == "return":
-            c = learning_curve(r.episode_end_steps, r.episode_returns, phase_steps=phase_steps,
-                               n_phases=phases, initial=spec.worst_return, measure="return")
-        else:
-            c = learning_curve(r.episode_end_steps, r.episode_lengths, phase_steps=phase_steps,
-                               n_phases=phases)
-        rows.append(c.mean_length)
+    rows = [result_curve(r, spec, phase_steps=phase_steps, n_phases=phases).mean_length
+            for r in results]
     return np.asarray(rows, dtype=np.float64).reshape(len(rows), phases)
 
 
