@@ -739,6 +739,7 @@ LEGACY_VALUES: Mapping[str, Any] = {
     "training.ppo.normalize_obs": False,
     "training.ppo.normalize_reward": False,
     "training.dqn.gradient_steps": 1,
+    "training.dqn.td_loss": "mse",  # the squared TD error, the only loss before it was a key
     "env_variables": [],  # o0 .. oN, the only naming before it was a key
     # every store before environments were data is CartPole's
     **{f"env_spec.{k}": list(v) if isinstance(v, tuple) else v

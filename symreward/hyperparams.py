@@ -23,6 +23,7 @@ __all__ = [
     "PRECISIONS",
     "VALUE_LOSSES",
     "LR_SCHEDULES",
+    "TD_LOSS_BETA",
     "UNSTORED_DEFAULTS",
     "FINAL_STEPS",
     "MAX_STEPS",
@@ -62,6 +63,8 @@ Zoo's settings at most 20)."""
 MAX_GRADIENT_STEPS = 10_000
 """Most DQN gradient steps per train (``training.dqn.gradient_steps``; the RL Zoo's settings
 use at most a few hundred)."""
+TD_LOSS_BETA: dict[str, float] = {"mse": 0.0, "smooth_l1": 1.0}
+"""DQN's TD losses and the smooth-L1 beta each one means to the kernels (0: squared error)."""
 _PRECISION_DOC = ("hidden matmuls of the fused CPU kernels; auto = bf16 where the CPU has AMX or "
                   "AVX512-BF16 (the resolved value is stored with each run)")
 
@@ -243,7 +246,8 @@ class DQNHyperparams:
     ``weight_decay`` > 0 makes Adam AdamW (ARENA's DQN trainer: ``AdamW(lr)``, decay 0.01).
     ``gradient_steps``: TD updates (Adam steps, each on its own replay minibatch) per train,
     SB3's ``gradient_steps`` (the RL Zoo's MountainCar: 8 per 16 steps); the target network is
-    still copied every ``target_network_frequency`` trains."""
+    still copied every ``target_network_frequency`` trains. ``td_loss``: ``"mse"`` or
+    ``"smooth_l1"`` (torch's ``smooth_l1_loss`` at beta 1, which SB3's DQN minimises)."""
 
     num_envs: int = field(default=1, metadata=rule(">=1"))
     buffer_size: int = field(default=10_000, metadata=rule(">=1"))
@@ -267,6 +271,9 @@ class DQNHyperparams:
     gradient_steps: int = field(default=1, metadata=rule(
         ">=1", "TD updates per train (each on a fresh minibatch; SB3's gradient_steps)",
         most=MAX_GRADIENT_STEPS))
+    td_loss: str = field(default="mse", metadata=rule(
+        "choice:" + ",".join(TD_LOSS_BETA), "TD loss: mse (mean squared TD error, the thesis's "
+        "and CleanRL's) or smooth_l1 (Huber at beta 1, SB3's DQN loss)"))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -409,7 +416,8 @@ def _classes(algo: str) -> tuple[type, type]:
 
 UNSTORED_DEFAULTS: dict[str, Any] = {"value_loss": "cleanrl", "weight_decay": 0.0,
                                      "lr_schedule": "cleanrl", "normalize_obs": False,
-                                     "normalize_reward": False, "gradient_steps": 1}
+                                     "normalize_reward": False, "gradient_steps": 1,
+                                     "td_loss": "mse"}
 """Training-config fields added after stores existed, with the value that means what those
 stores did: :func:`config_to_dict` leaves a field out at that value."""
 

@@ -16,6 +16,7 @@ import torch
 
 from symreward.envs.acrobot import BatchedAcrobot
 from symreward.envs.mountaincar import BatchedMountainCar
+from symreward.hyperparams import TD_LOSS_BETA
 from symreward.native import Kernels, abi, kernels
 from symreward.native.build import _compiler
 from symreward.rl import PPOConfig
@@ -108,9 +109,10 @@ def _ppo_reference(net: StackedMLP, mb: torch.Tensor, cfg: PPOConfig
     return torch.stack((loss, v_loss, entropy.mean(1)), 1).detach()
 
 
-def _dqn_reference(net: StackedMLP, target: StackedMLP, batch: torch.Tensor, gamma: float
-                   ) -> torch.Tensor:
-    """Autograd gradients of sum_k TD loss_k into net.grad_flat; (K, 2) TD loss, mean Q."""
+def _dqn_reference(net: StackedMLP, target: StackedMLP, batch: torch.Tensor, gamma: float,
+                   td_loss: str = "mse") -> torch.Tensor:
+    """Autograd gradients of sum_k TD loss_k into net.grad_flat; (K, 2) TD loss, mean Q.
+    td_loss "smooth_l1": torch's own smooth_l1_loss (beta 1), the loss SB3's DQN minimises."""
     I = net.sizes[0]
     params = [p.detach().clone().requires_grad_(True) for p in net.params]
     q = _forward(params, batch[..., :I], "relu")
@@ -119,7 +121,10 @@ def _dqn_reference(net: StackedMLP, target: StackedMLP, batch: torch.Tensor, gam
     a = batch[..., 2 * I].long()
     qa = q.gather(-1, a.unsqueeze(-1)).squeeze(-1)
     y = batch[..., 2 * I + 1] + gamma * tmax * (1.0 - batch[..., 2 * I + 2])
-    td = ((qa - y) ** 2).mean(1)
+    if td_loss == "smooth_l1":
+        td = torch.nn.functional.smooth_l1_loss(qa, y, reduction="none").mean(1)
+    else:
+        td = ((qa - y) ** 2).mean(1)
     td.sum().backward()
     for g, p in zip(net.grads, params):
         g.copy_(p.grad)
@@ -155,8 +160,9 @@ def test_ppo_fp32_steps_match_autograd(lib: Kernels, I: int, O: int) -> None:
     torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("td_loss", ["mse", "smooth_l1"])
 @pytest.mark.parametrize("I,O", SIZES, ids=IDS)
-def test_dqn_fp32_steps_match_autograd(lib: Kernels, I: int, O: int) -> None:
+def test_dqn_fp32_steps_match_autograd(lib: Kernels, I: int, O: int, td_loss: str) -> None:
     K, M, lr, gamma = 3, 128, 1e-3, 0.99
     ref, fused_net = _net(K, I, O, "relu"), _net(K, I, O, "relu")
     target = _net(K, I, O, "relu", seed=7)
@@ -165,13 +171,16 @@ def test_dqn_fp32_steps_match_autograd(lib: Kernels, I: int, O: int) -> None:
     fused_target = FusedMLPTrainer(target, nets_per_agent=1, kernels=lib, precision="fp32")
     for step in range(1, 4):
         batch = _dqn_rows(K, M, I, O, seed=step)
-        want = _dqn_reference(ref, target, batch, gamma)
+        if td_loss == "smooth_l1":  # TD errors on both sides of beta = 1
+            batch[..., 2 * I + 1] *= 3.0
+        want = _dqn_reference(ref, target, batch, gamma, td_loss)
         raw = ref.grad_flat.clone()
         with torch.no_grad():
             per_agent_clip_(ref, K, 10.0)
             opt.step(step=step)
-        stats = fused.dqn_step(batch, target=fused_target, a0=0, gamma=gamma, lr=lr,
-                               max_norm=10.0, step=step).clone()
+        stats = fused.dqn_step(batch, target=fused_target, a0=0, gamma=gamma,
+                               beta=TD_LOSS_BETA[td_loss], lr=lr, max_norm=10.0,
+                               step=step).clone()
         np.testing.assert_allclose(stats.numpy(), want.numpy(), rtol=1e-5, atol=1e-6)
         assert _rel(fused_net.grad_flat, raw) < 1e-5
     torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)

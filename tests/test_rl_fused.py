@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from symreward.hyperparams import TD_LOSS_BETA
 from symreward.rl import AgentSpec, DQNConfig, PPOConfig
 from symreward.rl.dqn import build_q_net, dqn_train_grads, train_dqn
 from symreward.rl.fused import FusedMLPTrainer, resolve_precision
@@ -109,9 +110,10 @@ def test_ppo_bf16_step_is_close_to_fp32(lib: Kernels) -> None:
     assert 1e-5 < err < 1e-2  # rounded (not secretly fp32), and close
 
 
-@pytest.mark.parametrize("max_norm", [None, 0.5])
-def test_dqn_fp32_step_matches_torch_reference(lib: Kernels, max_norm: float | None) -> None:
-    cfg = DQNConfig()
+@pytest.mark.parametrize("max_norm,td_loss", [(None, "mse"), (0.5, "mse"), (None, "smooth_l1")])
+def test_dqn_fp32_step_matches_torch_reference(lib: Kernels, max_norm: float | None,
+                                               td_loss: str) -> None:
+    cfg = DQNConfig(td_loss=td_loss)
     K, M = 3, 128
     g = torch.Generator().manual_seed(1)
     with torch.inference_mode():
@@ -127,12 +129,14 @@ def test_dqn_fp32_step_matches_torch_reference(lib: Kernels, max_norm: float | N
             batch = torch.randn(K, M, 11, generator=g)
             batch[..., 8] = (batch[..., 8] > 0).float()
             batch[..., 10] = (batch[..., 10] > 1).float()
-            td, qm = dqn_train_grads(ref, target, batch, cfg.gamma)
+            batch[..., 9] *= 3.0  # rewards: TD errors on both sides of smooth L1's beta
+            td, qm = dqn_train_grads(ref, target, batch, cfg.gamma, td_loss=td_loss)
             if max_norm is not None:
                 per_agent_clip_(ref, K, max_norm)
             opt.step(step=step)
             stats = fused.dqn_step(batch, target=fused_target, a0=0, gamma=cfg.gamma, lr=1e-3,
-                                   max_norm=max_norm, step=step).clone()
+                                   max_norm=max_norm, step=step,
+                                   beta=TD_LOSS_BETA[td_loss]).clone()
             np.testing.assert_allclose(stats.numpy(), torch.stack((td, qm), 1).numpy(),
                                        rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)

@@ -183,15 +183,16 @@ class Kernels:
         self.lib.ppo_loss_bwd(ctypes.byref(loss), ctypes.byref(coef))
 
     def dqn_loss_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, a0: int, batch: Tensor,
-                     gamma: float, h2: Tensor, out: Tensor, target_out: Tensor, act: int,
-                     dz2: Tensor, stats: Tensor) -> None:
-        """TD loss of agents a0.. (batch (K, M, dqn_row(I))), gradients of the output layer, dz2."""
+                     gamma: float, beta: float, h2: Tensor, out: Tensor, target_out: Tensor,
+                     act: int, dz2: Tensor, stats: Tensor) -> None:
+        """TD loss of agents a0.. (batch (K, M, dqn_row(I))), gradients of the output layer, dz2.
+        beta: 0 for the squared error, > 0 for smooth L1 with that beta."""
         _check(batch, torch.float32)
         _check_rows(batch, dqn_row(net.sizes[0]), "batch")
         _check(target_out, torch.float32)
         loss = self._loss(net, grad, a0=a0, rows=batch, h2=h2, out=out, act=act, dz2=dz2,
                           stats=stats)
-        self.lib.dqn_loss_bwd(ctypes.byref(loss), target_out.data_ptr(), gamma)
+        self.lib.dqn_loss_bwd(ctypes.byref(loss), target_out.data_ptr(), gamma, beta)
 
     def hidden1_bwd(self, net: MLPBuffers, grad: MLPBuffers, *, nets: int, net0: int,
                     nets_per_in: int, x: Tensor, h1: Tensor, dh1: Tensor, act: int) -> None:
@@ -289,8 +290,8 @@ class Kernels:
 
     def dqn_agents_step_amx(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
                             v: MLPBuffers, target: MLPBuffers, target_W2v: Tensor, *, a0: int,
-                            batch: Tensor, gamma: float, hyper: abi.Adam, W2b: Tensor,
-                            W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
+                            batch: Tensor, gamma: float, beta: float, hyper: abi.Adam,
+                            W2b: Tensor, W2v: Tensor, W2tv: Tensor, ws: Tensor, stats: Tensor,
                             norms: Tensor) -> None:
         """Whole DQN step of agents a0.. on AMX; batch (K, M, dqn_row(I)) contiguous, M a
         multiple of AMX_ROWS."""
@@ -302,7 +303,7 @@ class Kernels:
                          target_W2v.data_ptr(), None)
         b = self._amx_batch(a0, batch, batch.shape[1], ws, stats, norms, batch.shape[0], 2)
         _amx_ok(self.lib.dqn_agents_step_amx(ctypes.byref(t), ctypes.byref(b), ctypes.byref(tt),
-                                             gamma, ctypes.byref(hyper)))
+                                             gamma, beta, ctypes.byref(hyper)))
 
     #: per env kind (rollout_t.env_kind): (state width, observation width, reset-noise width,
     #: per-env parameters) of the arrays a rollout reads

@@ -211,7 +211,7 @@ void mlp_fwd(const nets_t *g, const uint16_t *W2b, int round_z2, float *out);
 void hidden1_bwd(const nets_t *g, const mlp_t *grad, const float *h1, const void *dh1,
                  int dh1_bf16);
 void ppo_loss_bwd(const loss_t *l, const ppo_coef_t *c);
-void dqn_loss_bwd(const loss_t *l, const float *target_out, float gamma);
+void dqn_loss_bwd(const loss_t *l, const float *target_out, float gamma, float beta);
 void clip_adam(const trainer_t *t, const adam_t *h, int64_t a0, int64_t K,
                int64_t nets_per_agent, const void *gW2, int gW2_bf16, float *norms);
 void refresh_shadows(const trainer_t *t, int64_t net0, int64_t nets);
@@ -224,7 +224,7 @@ int ppo_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const ppo_coef
 int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
                    const adam_t *h);
 int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
-                        float gamma, const adam_t *h);
+                        float gamma, float beta, const adam_t *h);
 
 /* env.c */
 void cartpole_step(const cartpole_step_t *s, const env_consts_t *c);

@@ -654,10 +654,12 @@ void ppo_loss_bwd(const loss_t *l, const ppo_coef_t *c) {
 /* DQN TD loss of one agent's batch and its gradient with respect to the Q-values.
  * rows: row m at rows + m * DQN_ROW_FLOATS(I) (columns: see dqn_column and DQN_COL in common.h;
  * the action is an index 0..O-1); q (M, O) online
- * Q-values, t (M, O) target Q-values of next_obs. Writes dout (M, O), stats[0..1]: TD loss,
- * mean Q of the taken actions. */
+ * Q-values, t (M, O) target Q-values of next_obs. beta: 0 for the squared error (mean of
+ * err^2), > 0 for torch's smooth_l1_loss with that beta (SB3's DQN loss: 0.5 err^2 / beta where
+ * |err| < beta, |err| - 0.5 beta elsewhere). Writes dout (M, O), stats[0..1]: TD loss, mean Q
+ * of the taken actions. */
 INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const float *t,
-                          float gamma, float *dout, float *stats, const int64_t I,
+                          float gamma, float beta, float *dout, float *stats, const int64_t I,
                           const int64_t O) {
     const int64_t row = DQN_ROW_FLOATS(I);
     double l_sum = 0.0, q_sum = 0.0;
@@ -671,10 +673,20 @@ INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const fl
         int64_t a = (int64_t)(r[DQN_COL(DQN_ACTION, I)] + 0.5f); /* an index 0..O-1 */
         a = a < 0 ? 0 : (a >= O ? O - 1 : a);
         const float err = qm[a] - target;
-        l_sum += (double)err * err;
+        float g;
+        if (beta <= 0.0f) {
+            l_sum += (double)err * err;
+            g = err * 2.0f;
+        } else if (fabsf(err) < beta) {
+            l_sum += 0.5 * (double)err * err / beta;
+            g = err / beta;
+        } else {
+            l_sum += fabs((double)err) - 0.5 * (double)beta;
+            g = err > 0.0f ? 1.0f : -1.0f;
+        }
         q_sum += qm[a];
         for (int64_t o = 0; o < O; o++) dout[m * O + o] = 0.0f;
-        dout[m * O + a] = err * (2.0f / (float)M);
+        dout[m * O + a] = g / (float)M;
     }
     stats[0] = (float)(l_sum / M);
     stats[1] = (float)(q_sum / M);
@@ -683,7 +695,8 @@ INLINE void dqn_loss_rows(const float *rows, int64_t M, const float *q, const fl
 /* DQN TD loss of the agents of l (net a; see loss_t in common.h and dqn_loss_rows) and its
  * backward pass to the hidden layer; tout (K, M, O): the target nets' outputs on the next
  * observations. Scratch as in ppo_loss_bwd_body. */
-INLINE void dqn_loss_bwd_body(const loss_t *l, const float *tout, float gamma, float *w3t,
+INLINE void dqn_loss_bwd_body(const loss_t *l, const float *tout, float gamma, float beta,
+                              float *w3t,
                               float *g3t, float *gb, float *dz, const int64_t I, const int64_t H1,
                               const int64_t H, const int64_t O) {
     (void)H1;
@@ -695,7 +708,7 @@ INLINE void dqn_loss_bwd_body(const loss_t *l, const float *tout, float gamma, f
     float *dout = l->scratch;
     for (int64_t k = 0; k < K; k++) {
         dqn_loss_rows(batch + k * batch_agent_stride, M, out + k * M * O, tout + k * M * O, gamma,
-                      dout, l->stats + 2 * k, I, O);
+                      beta, dout, l->stats + 2 * k, I, O);
         const int64_t p = a0 + k, zoff = k * M * H;
         void *dzn = dz2_bf16 ? (void *)((uint16_t *)dz2 + zoff) : (void *)((float *)dz2 + zoff);
         head_bwd_net(M, H, O, h2 + zoff, dout, n->W3 + p * H * O, act, g->W3 + p * H * O,
@@ -703,9 +716,9 @@ INLINE void dqn_loss_bwd_body(const loss_t *l, const float *tout, float gamma, f
     }
 }
 
-void dqn_loss_bwd(const loss_t *l, const float *target_out, float gamma) {
+void dqn_loss_bwd(const loss_t *l, const float *target_out, float gamma, float beta) {
     SIZE_DISPATCH(l->net, l->scratch + LOSS_ROWS_FLOATS(l->M, l->net->O), HEAD_BWD_ARRAYS,
-                  dqn_loss_bwd_body, l, target_out, gamma);
+                  dqn_loss_bwd_body, l, target_out, gamma, beta);
 }
 
 #if defined(__AVX512F__)
@@ -1187,8 +1200,8 @@ int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const
 /* DQN step of the agents of b (see dqn_loss_bwd): the target networks target->P (their VNNI W2
  * in target->W2v) on the next observations, then as ppo_agents_step_amx. stats (K, 2). */
 INLINE int dqn_agents_step_amx_body(const trainer_t *t, const amx_batch_t *b,
-                                    const trainer_t *target, float gamma, const adam_t *h,
-                                    const int64_t I, const int64_t O) {
+                                    const trainer_t *target, float gamma, float beta,
+                                    const adam_t *h, const int64_t I, const int64_t O) {
     const int64_t M = b->M, row = DQN_ROW_FLOATS(I);
     amx_parts_t w = amx_parts(b->ws, M, O);
     if (amx_begin()) return -1;
@@ -1198,8 +1211,8 @@ INLINE int dqn_agents_step_amx_body(const trainer_t *t, const amx_batch_t *b,
         amx_fwd_net(target->P, p, rows + I /* the next observation */, row, M, ACT_RELU,
                     target->W2v, &w.net[1], 0, I, O);
         amx_fwd_net(t->P, p, rows + DQN_OBS, row, M, ACT_RELU, t->W2v, &w.net[0], 1, I, O);
-        dqn_loss_rows(rows, M, w.net[0].out, w.net[1].out, gamma, w.dact, b->stats + 2 * k, I,
-                      O);
+        dqn_loss_rows(rows, M, w.net[0].out, w.net[1].out, gamma, beta, w.dact, b->stats + 2 * k,
+                      I, O);
         amx_bwd_net(t->P, t->G, p, rows, row, M, ACT_RELU, w.dact, t->W2tv, &w.net[0], I, O);
         clip_adam(t, h, p, 1, 1, NULL, 0, b->norms + k);
     }
@@ -1208,9 +1221,9 @@ INLINE int dqn_agents_step_amx_body(const trainer_t *t, const amx_batch_t *b,
 }
 
 int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
-                        float gamma, const adam_t *h) {
+                        float gamma, float beta, const adam_t *h) {
     if (target->P->I != t->P->I || target->P->O != t->P->O) return -2;
-    return AMX_DISPATCH(t->P, dqn_agents_step_amx_body, t, b, target, gamma, h);
+    return AMX_DISPATCH(t->P, dqn_agents_step_amx_body, t, b, target, gamma, beta, h);
 }
 #else
 int amx_enable(void) { return 0; }
@@ -1226,8 +1239,8 @@ int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const
     return -1;
 }
 int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
-                        float gamma, const adam_t *h) {
-    (void)t, (void)b, (void)target, (void)gamma, (void)h;
+                        float gamma, float beta, const adam_t *h) {
+    (void)t, (void)b, (void)target, (void)gamma, (void)beta, (void)h;
     return -1;
 }
 #endif

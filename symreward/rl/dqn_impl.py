@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from symreward.envs.protocol import BatchedEnv
+from symreward.hyperparams import TD_LOSS_BETA
 from symreward.rl.evaluation import Rollout, greedy_rollout_of
 from symreward.rl.fused import FusedMLPTrainer, RolloutBuffers, make_fused_trainer
 from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
@@ -99,13 +100,14 @@ def replay_groups(replay: Tensor, rows: Tensor, group: int) -> Iterator[tuple[in
         yield g0, g1, flat.index_select(0, rows[g0:g1].reshape(-1)).view(g1 - g0, -1, C)
 
 
-def dqn_train_grads(qnet: StackedMLP, target: StackedMLP, batch: Tensor, gamma: float
-                    ) -> tuple[Tensor, Tensor]:
+def dqn_train_grads(qnet: StackedMLP, target: StackedMLP, batch: Tensor, gamma: float, *,
+                    td_loss: str = "mse") -> tuple[Tensor, Tensor]:
     """TD loss and hand-written gradient for one minibatch per agent.
 
-    batch: (K, N, 2 * D + 3) replay rows (D = ``qnet.sizes[0]``, 4 for CartPole). Writes
-    d(sum_k loss_k)/d(params) into ``qnet.grad_flat``; returns per-agent (td_loss, mean Q of the
-    taken actions), each (K,).
+    batch: (K, N, 2 * D + 3) replay rows (D = ``qnet.sizes[0]``, 4 for CartPole). ``td_loss``:
+    ``"mse"`` (mean of err^2) or ``"smooth_l1"`` (torch's ``smooth_l1_loss`` at beta 1, SB3's
+    DQN loss). Writes d(sum_k loss_k)/d(params) into ``qnet.grad_flat``; returns per-agent
+    (td_loss, mean Q of the taken actions), each (K,).
     """
     n = batch.shape[1]
     D, A = qnet.sizes[0], qnet.sizes[-1]
@@ -124,8 +126,13 @@ def dqn_train_grads(qnet: StackedMLP, target: StackedMLP, batch: Tensor, gamma: 
         a_idx = a.to(torch.int64).unsqueeze(-1)
         qa = q.gather(-1, a_idx).squeeze(-1)
     err = qa - td_target
-    loss = (err * err).mean(1)
-    g = err * (2.0 / n)
+    if td_loss == "smooth_l1":
+        small = err.abs() < 1.0
+        loss = torch.where(small, 0.5 * err * err, err.abs() - 0.5).mean(1)
+        g = err.clamp(-1.0, 1.0) * (1.0 / n)
+    else:
+        loss = (err * err).mean(1)
+        g = err * (2.0 / n)
     if A == 2:
         zero = torch.zeros_like(g)
         dout = torch.stack((torch.where(take1, zero, g), torch.where(take1, g, zero)), -1)
@@ -176,7 +183,8 @@ class TorchDQN:
             whole = g0 == 0 and g1 == K
             sub = self.qnet if whole else self.qnet.subset(g0, g1)
             sub_t = self.target if whole else self.target.subset(g0, g1)
-            td[g0:g1], q[g0:g1] = dqn_train_grads(sub, sub_t, batch, self.cfg.gamma)
+            td[g0:g1], q[g0:g1] = dqn_train_grads(sub, sub_t, batch, self.cfg.gamma,
+                                                  td_loss=self.cfg.td_loss)
             if max_norm is not None:
                 per_agent_clip_(sub, g1 - g0, max_norm)
             self.opt.step(sub, step=step)
@@ -207,6 +215,7 @@ class FusedDQN:
         cfg = self.cfg
         for g0, g1, batch in replay_groups(replay, rows, self.group):
             stats = self.fused.dqn_step(batch, target=self.target, a0=g0, gamma=cfg.gamma,
+                                        beta=TD_LOSS_BETA[cfg.td_loss],
                                         lr=cfg.learning_rate, max_norm=cfg.max_grad_norm,
                                         step=step)
             td[g0:g1], q[g0:g1] = stats[:, 0], stats[:, 1]  # copied: stats is a workspace view

@@ -399,15 +399,16 @@ class FusedMLPTrainer:
         return self._amx_out[key]
 
     def dqn_step(self, batch: Tensor, *, target: FusedMLPTrainer, a0: int, gamma: float,
-                 lr: float, max_norm: float | None, step: int) -> Tensor:
+                 lr: float, max_norm: float | None, step: int, beta: float = 0.0) -> Tensor:
         """One DQN step of agents ``a0..a0+G-1``; batch (G, M, 11) replay rows, ``target`` the
-        target networks' trainer (forward passes only). Returns stats (G, 2): TD loss, mean Q
-        of the taken actions (a workspace view)."""
+        target networks' trainer (forward passes only); beta 0 for the squared TD error, > 0
+        for smooth L1 at that beta. Returns stats (G, 2): TD loss, mean Q of the taken actions
+        (a workspace view)."""
         agents = batch.shape[0]
         if self.amx and target.amx:
             stats, norms = self._amx_outputs(agents, 2)
             self.k.dqn_agents_step_amx(self.P, self.G, self.M1, self.M2, target.P, target.W2v,
-                                       a0=a0, batch=batch, gamma=gamma,
+                                       a0=a0, batch=batch, gamma=gamma, beta=beta,
                                        hyper=self._adam(lr, max_norm, step), W2b=self.W2,
                                        W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws,
                                        stats=stats, norms=norms)
@@ -417,9 +418,9 @@ class FusedMLPTrainer:
         x = batch[..., :I]
         ws = self._bmm_forward(x, net0=a0, nets=agents, net_step=1, nets_per_in=1, keep=True)
         stats = ws.dqn_stats[:agents]
-        self.k.dqn_loss_bwd(self.P, self.G, a0=a0, batch=batch, gamma=gamma, h2=ws.h2,
-                            out=ws.out, target_out=target_out, act=self.act, dz2=ws.dz2,
-                            stats=stats)
+        self.k.dqn_loss_bwd(self.P, self.G, a0=a0, batch=batch, gamma=gamma, beta=beta,
+                            h2=ws.h2, out=ws.out, target_out=target_out, act=self.act,
+                            dz2=ws.dz2, stats=stats)
         self._backward_and_step(ws, x, a0=a0, agents=agents, lr=lr, max_norm=max_norm, step=step)
         return stats
 
