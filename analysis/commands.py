@@ -54,10 +54,10 @@ def _output_dir(directory: Path | None, option: str) -> None:
     """Create an output folder before the work, so that one that cannot exist is refused early."""
     if directory is None:
         return
-    from .options import make_output_folder
+    from symreward.folders import make_folder
 
     try:
-        make_output_folder(directory, option)
+        make_folder(directory, option)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
 

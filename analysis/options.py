@@ -13,7 +13,7 @@ from typing import Any
 
 from .comparisons import HOLM_FAMILIES
 
-__all__ = ["OptionRule", "REPORT_OPTIONS", "check_report_options", "make_output_folder"]
+__all__ = ["OptionRule", "REPORT_OPTIONS", "check_report_options"]
 
 
 @dataclass(frozen=True)
@@ -84,21 +84,3 @@ def check_report_options(options: Any, name: str = "options") -> dict[str, Any]:
             value = check_callable(value, label, optional=False)
         out[key] = value
     return out
-
-
-def make_output_folder(directory: Path, name: str) -> Path:
-    """Create the output folder ``directory`` (``--latex``, ``--figures``; its parents too)
-    before the work, so that one that cannot exist is refused early.
-
-    Raises:
-        ValueError: ``directory`` is a file, or cannot be created; the message starts with
-            ``name``.
-    """
-    if directory.exists() and not directory.is_dir():
-        raise ValueError(f"{name} {directory}: is a file, not a folder")
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{name} {directory}: cannot create the folder ({exc.strerror})"
-                         ) from None
-    return directory

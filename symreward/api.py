@@ -405,7 +405,8 @@ def analyze(
         analysis.errors.AnalysisError: missing, unreadable or invalid store.
     """
     from symreward.analysis.exports import write_figures, write_latex
-    from symreward.analysis.options import check_report_options, make_output_folder
+    from symreward.analysis.options import check_report_options
+    from symreward.folders import make_folder
     from symreward.analysis.report import build_report
     from symreward.arguments import check_bool, check_path
 
@@ -417,7 +418,7 @@ def analyze(
     store = open_store(path)
     for name, folder in (("latex", latex), ("figures", figures)):
         if folder is not None:
-            make_output_folder(folder, name)
+            make_folder(folder, name)
     report = build_report(store, with_stats=stats, **checked)
     files: list[str] = []
     if latex is not None:

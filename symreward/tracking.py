@@ -62,15 +62,12 @@ def check_folder(directory: str | Path, option: str = "--tensorboard") -> Path:
     the tensorboard package missing (:func:`check_available`, checked first, so a refusal
     creates no folder) or a folder that cannot be made."""
     check_available(option)
-    path = Path(directory)
+    from symreward.folders import make_folder
+
     try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise TrackingError(f"{option} {str(directory)!r}: cannot create the folder "
-                            f"({exc.strerror or exc})") from None
-    if not path.is_dir():
-        raise TrackingError(f"{option} {str(directory)!r}: not a folder")
-    return path
+        return make_folder(directory, option)
+    except ValueError as exc:
+        raise TrackingError(str(exc)) from None
 
 
 def _writer(logdir: Path) -> Any:

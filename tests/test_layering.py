@@ -27,9 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 #: of the layers below (within a layer only while no circle forms), never a higher one.
 LAYERS: tuple[tuple[str, ...], ...] = (
     # 0: the expression language, the numbers every layer shares, the C kernels, the store's
-    #    schema
+    #    schema, output folders
     ("symreward.native", "symreward.expr", "symreward.hyperparams", "symreward.provenance",
-     "symreward.presets", "symreward.fitness", "symreward.baselines", "symreward.schema"),
+     "symreward.presets", "symreward.fitness", "symreward.baselines", "symreward.schema",
+     "symreward.folders"),
     # 1: the environments (and expressions over their variables), the store
     ("symreward.envs", "symreward.store"),
     # 2: the run config, the convergence metrics

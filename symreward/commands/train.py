@@ -300,13 +300,12 @@ def _check_outputs(request: _Request, db_path: Path | None, save_dir: Path | Non
 
 def _check_folder(folder: Path, option: str) -> None:
     """Refuse a folder that is a file or cannot be created (before training)."""
-    if folder.exists() and not folder.is_dir():
-        raise click.BadParameter(f"{folder} is a file, not a folder", param_hint=option)
+    from symreward.folders import make_folder
+
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.BadParameter(f"cannot create {folder}: {exc.strerror or exc}",
-                                 param_hint=option) from None
+        make_folder(folder, option)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc).removeprefix(f"{option} "), param_hint=option) from None
 
 
 def _train(request: _Request) -> TrainRun:

@@ -468,19 +468,11 @@ def _arm_label(arm: Arm) -> str:
 
 def _train_chunk(ctx: ExperimentContext, algo: str, exp: Experiment, chunk: Sequence[Arm],
                  rl: Any) -> list[list[Any]]:
-    from symreward.envs import resolve_env
-    from symreward.rl import AgentSpec, Shaping, train_population
+    """The arms of ``chunk`` over the final seeds, as one population batch."""
+    from symreward.training.batch import shaping_job, train_shapings
 
-    train = ctx.train or train_population
-    agents = []
-    for arm in chunk:
-        _, params = resolve_env(arm.env)
-        shaping = Shaping(tree=_parse(arm.prefix, arm.env) if arm.prefix else None,
-                          clip=arm.clip, mode=arm.mode)
-        agents += [AgentSpec(seed=s, shaping=shaping, env=params) for s in final_seed_list(exp)]
-    flat = train(algo, agents, config=rl)
-    n = exp.final_seeds
-    return [list(flat[i * n : (i + 1) * n]) for i in range(len(chunk))]
+    jobs = [shaping_job(arm.prefix, arm.env, mode=arm.mode, clip=arm.clip) for arm in chunk]
+    return train_shapings(algo, jobs, final_seed_list(exp), config=rl, train=ctx.train)
 
 
 def _parse(text: str, env: str) -> Any:

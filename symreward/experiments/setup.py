@@ -176,8 +176,9 @@ def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
 
 
 def arm_config(exp: Experiment, algo: str, arm: Arm, rl: Any) -> dict[str, Any]:
-    """What a ``train`` arm stores as its config (and what resume compares): always the
-    experiment, algo, env, shaping, seeds (``final_seed_base + i``) and rl hyperparameters, and
+    """What a ``train`` arm stores as its config (and what resume compares): the
+    :func:`symreward.training.storing.training_record` every training stores, with the
+    experiment's keys. Always the experiment, algo, env, shaping, seeds (``final_seed_base + i``) and rl hyperparameters, and
     for B, C and D ``paired_by_seed``; ``preset`` where the experiment has one; ``env_spec``
     outside CartPole; ``source``, ``shaping_mode`` (not additive), ``shaping_clip`` and
     ``control`` where they apply. Resume compares the whole dict, so an arm stored before
@@ -186,28 +187,20 @@ def arm_config(exp: Experiment, algo: str, arm: Arm, rl: Any) -> dict[str, Any]:
     :func:`symreward.experiments.runner._refuse_other_design`)."""
     from symreward.envs.spec import env_spec
     from symreward.rl import config_to_dict
+    from symreward.training.storing import training_record
 
-    out: dict[str, Any] = {
-        "experiment": exp.name, "algo": algo, "env": arm.env, "shaping": arm.prefix or "none",
-        "seeds": final_seed_list(exp), "rl": config_to_dict(rl),
-    }
+    extra: dict[str, Any] = {"experiment": exp.name}
     if exp.kind in ("approaches", "transfer"):
-        out["paired_by_seed"] = (arm.group.rsplit("/", 1)[0] if exp.kind == "approaches"
-                                 else exp.name)
-    record = env_spec(arm.env).stored_record()
-    if record is not None:  # as `symreward train` records it: the analysis reads the measure
-        out["env_spec"] = record
-    if exp.preset is not None:
-        out["preset"] = exp.preset
+        extra["paired_by_seed"] = (arm.group.rsplit("/", 1)[0] if exp.kind == "approaches"
+                                   else exp.name)
     if arm.source is not None:
-        out["source"] = dict(arm.source)
-    if arm.prefix is not None and arm.mode != "additive":
-        out["shaping_mode"] = arm.mode
-    if arm.prefix is not None and arm.clip is not None:
-        out["shaping_clip"] = list(arm.clip)
+        extra["source"] = dict(arm.source)
     if arm.control_of is not None:
-        out["control"] = {"kind": "constant", "of": arm.control_of}
-    return out
+        extra["control"] = {"kind": "constant", "of": arm.control_of}
+    return training_record(algo=algo, env=arm.env, shaping=arm.prefix or "none",
+                           seeds=final_seed_list(exp), rl=config_to_dict(rl),
+                           shaping_mode=arm.mode, shaping_clip=arm.clip, preset=exp.preset,
+                           env_spec=env_spec(arm.env).stored_record(), **extra)
 
 
 def rl_config(algo: str, steps: int, cfg: Any | None = None) -> Any:

@@ -319,18 +319,10 @@ def train_arms(algo: str, arms: Sequence[Any], seeds: int, rl: Any,
     """Train ``seeds`` seeds (0 .. seeds-1) of every arm as one population batch; one result
     list per arm. Module-level, so a worker process can run it (``train``: a stand-in for
     :func:`symreward.rl.train_population`, in-process only)."""
-    from symreward.envs import resolve_env
-    from symreward.expr import parse_expr
-    from symreward.rl import AgentSpec, Shaping, train_population
+    from symreward.training.batch import shaping_job, train_shapings
 
-    agents = []
-    for arm in arms:
-        _, params = resolve_env(arm.env)
-        shaping = Shaping(tree=parse_expr(arm.prefix) if arm.prefix else None, clip=arm.clip,
-                          mode=arm.mode)
-        agents += [AgentSpec(seed=s, shaping=shaping, env=params) for s in range(seeds)]
-    flat = (train or train_population)(algo, agents, config=rl)
-    return [list(flat[i * seeds : (i + 1) * seeds]) for i in range(len(arms))]
+    jobs = [shaping_job(arm.prefix, arm.env, mode=arm.mode, clip=arm.clip) for arm in arms]
+    return train_shapings(algo, jobs, range(seeds), config=rl, train=train)
 
 
 def _batches(todo: Sequence[_Job], per_batch: int, workers: int) -> list[list[_Job]]:

@@ -127,22 +127,21 @@ def run_training(*, algo: str, env: str, shaping_tree: Any, shaping_label: str, 
     Raises:
         symreward.config.ConfigError: an unknown preset."""
     from symreward.envs import resolve_env
-    from symreward.provenance import package_versions
+    from symreward.envs.spec import env_spec
     from symreward.hyperparams import build_rl_config
-    from symreward.rl import AgentSpec, Shaping, config_to_dict, train_population
+    from symreward.provenance import package_versions
+    from symreward.rl import Shaping, config_to_dict
     from symreward.rl.fused import describe_implementation
+    from symreward.training.batch import ShapingJob, train_shapings
 
     canonical, params = resolve_env(env)
-    from symreward.envs.spec import env_spec
-
     spec = env_spec(env)
     hyper = hyperparams if hyperparams is not None else train_hyperparams(algo, preset, env)
     config = build_rl_config(algo, hyper, total_timesteps=steps, eval=eval_config)
-    shaping = Shaping(tree=shaping_tree, clip=shaping_clip, mode=shaping_mode)
-    agents = [AgentSpec(seed=s, shaping=shaping, env=params) for s in seeds]
+    job = ShapingJob(Shaping(tree=shaping_tree, clip=shaping_clip, mode=shaping_mode), params)
     start = time.perf_counter()
-    results = train_population(algo, agents, config=config, device=device, progress=progress,
-                               keep_params=keep_params)
+    [results] = train_shapings(algo, [job], seeds, config=config, device=device,
+                               progress=progress, keep_params=keep_params)
     wall = time.perf_counter() - start
     return TrainRun(algo=algo, env=canonical, env_params=params.as_dict(), shaping=shaping_label,
                     shaping_clip=shaping_clip, seeds=list(seeds), device=device,
