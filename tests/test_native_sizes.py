@@ -138,13 +138,27 @@ def test_the_new_sizes_are_standard() -> None:
     assert abi.ppo_row(abi.OBS_DIM) == abi.PPO_ROW and abi.dqn_row(abi.OBS_DIM) == abi.DQN_ROW
 
 
-@pytest.mark.parametrize("I,O", SIZES + [(3, 3)], ids=IDS + ["generic-3-3"])
-def test_ppo_fp32_steps_match_autograd(lib: Kernels, I: int, O: int) -> None:
+def _f32_rows(lib: Kernels, path: str, M: int) -> int | None:
+    """batch_rows that selects the fp32 path ``path``: "bmm" (torch's bmm between the C
+    kernels) or "f32" (agent by agent on the FMA microkernels; skipped where not built)."""
+    if path == "f32" and not lib.has_f32_fma:
+        pytest.skip("the fp32 FMA microkernels are not built here (no AVX2/FMA)")
+    return M if path == "f32" else None
+
+
+FP32_PATHS = ["bmm", "f32"]
+
+
+@pytest.mark.parametrize("path", FP32_PATHS)
+@pytest.mark.parametrize("I,O", SIZES + [(3, 3), (4, 2)], ids=IDS + ["generic-3-3", "cartpole"])
+def test_ppo_fp32_steps_match_autograd(lib: Kernels, I: int, O: int, path: str) -> None:
     cfg, K, M, lr = PPOConfig(), 3, 128, 2.5e-4
     ref, fused_net = _net(2 * K, I, O, "tanh"), _net(2 * K, I, O, "tanh")
     opt = StackedAdam(ref, lr=lr, eps=cfg.adam_eps)
     fused = FusedMLPTrainer(fused_net, nets_per_agent=2, kernels=lib, precision="fp32",
-                            eps=cfg.adam_eps)
+                            eps=cfg.adam_eps, batch_rows=_f32_rows(lib, path, M))
+    # (3 inputs are not a standard size: the bmm path whatever the rows)
+    assert fused.agent_steps == ("f32" if path == "f32" and I != 3 else None)
     for step in range(1, 6):
         mb = _ppo_rows(K, M, I, O, seed=step)
         want = _ppo_reference(ref, mb, cfg)
@@ -160,15 +174,21 @@ def test_ppo_fp32_steps_match_autograd(lib: Kernels, I: int, O: int) -> None:
     torch.testing.assert_close(fused_net.flat, ref.flat, rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("path", FP32_PATHS)
 @pytest.mark.parametrize("td_loss", ["mse", "smooth_l1"])
-@pytest.mark.parametrize("I,O", SIZES, ids=IDS)
-def test_dqn_fp32_steps_match_autograd(lib: Kernels, I: int, O: int, td_loss: str) -> None:
+@pytest.mark.parametrize("I,O", SIZES + [(4, 2)], ids=IDS + ["cartpole"])
+def test_dqn_fp32_steps_match_autograd(lib: Kernels, I: int, O: int, td_loss: str,
+                                       path: str) -> None:
     K, M, lr, gamma = 3, 128, 1e-3, 0.99
     ref, fused_net = _net(K, I, O, "relu"), _net(K, I, O, "relu")
     target = _net(K, I, O, "relu", seed=7)
     opt = StackedAdam(ref, lr=lr)
-    fused = FusedMLPTrainer(fused_net, nets_per_agent=1, kernels=lib, precision="fp32")
-    fused_target = FusedMLPTrainer(target, nets_per_agent=1, kernels=lib, precision="fp32")
+    rows = _f32_rows(lib, path, M)
+    fused = FusedMLPTrainer(fused_net, nets_per_agent=1, kernels=lib, precision="fp32",
+                            batch_rows=rows)
+    fused_target = FusedMLPTrainer(target, nets_per_agent=1, kernels=lib, precision="fp32",
+                                   batch_rows=rows)
+    assert fused.agent_steps == ("f32" if path == "f32" else None)
     for step in range(1, 4):
         batch = _dqn_rows(K, M, I, O, seed=step)
         if td_loss == "smooth_l1":  # TD errors on both sides of beta = 1
@@ -232,22 +252,29 @@ def test_bf16_and_amx_steps_are_close_to_fp32(lib: Kernels, I: int, O: int) -> N
             assert 1e-5 < err < (1e-2 if algo == "ppo" else 5e-2), (algo, name, err)
 
 
+@pytest.mark.parametrize("path", ["amx", "f32"])
 @pytest.mark.parametrize("I,O", SIZES, ids=IDS)
-def test_amx_whole_update_equals_its_steps(lib: Kernels, I: int, O: int) -> None:
-    if not lib.has_amx:
+def test_agent_by_agent_whole_update_equals_its_steps(lib: Kernels, I: int, O: int,
+                                                      path: str) -> None:
+    if path == "amx" and not lib.has_amx:
         pytest.skip("this CPU (or kernel) has no AMX tiles")
+    if path == "f32" and not lib.has_f32_fma:
+        pytest.skip("the fp32 FMA microkernels are not built here (no AVX2/FMA)")
     cfg, K, M, n_mb = PPOConfig(), 3, 128, 3
     data = torch.cat([_ppo_rows(K, M, I, O, seed=i) for i in range(n_mb)], 1)
     nets = [_net(2 * K, I, O, "tanh") for _ in range(2)]
-    a, b = (FusedMLPTrainer(n, nets_per_agent=2, kernels=lib, precision="bf16",
+    precision = "bf16" if path == "amx" else "fp32"
+    a, b = (FusedMLPTrainer(n, nets_per_agent=2, kernels=lib, precision=precision,
                             eps=cfg.adam_eps, batch_rows=M) for n in nets)
-    assert a.amx and b.amx
+    assert a.agent_steps == b.agent_steps == path
     stats = a.ppo_update(data, a0=0, minibatches=n_mb, coef=kernel_coef(cfg), lr=2.5e-4,
                          max_norm=0.5, first_step=1)
     for i in range(n_mb):
         s = b.ppo_step(data[:, i * M:(i + 1) * M], a0=0, coef=kernel_coef(cfg), lr=2.5e-4,
                        max_norm=0.5, step=i + 1)
-        assert torch.equal(stats[:, i], s)
+        # the same arithmetic; the loss statistics' sums are compiled into each entry point
+        # on its own, so fast-math may order them differently there (an ulp)
+        torch.testing.assert_close(stats[:, i], s, rtol=0, atol=0 if path == "amx" else 2e-7)
     assert torch.equal(nets[0].flat, nets[1].flat)
 
 

@@ -24,11 +24,11 @@ from symreward.rl import AgentSpec, DQNConfig, PPOConfig, Shaping
 from symreward.rl import dqn as dqn_module
 from symreward.rl import ppo as ppo_module
 from symreward.rl.dqn import _RandomBlocks, build_q_net, train_dqn
-from symreward.rl.dqn_impl import AmxDQN, FusedDQN, TorchDQN, make_dqn_impl
+from symreward.rl.dqn_impl import AgentStepDQN, FusedDQN, TorchDQN, make_dqn_impl
 from symreward.rl.fused import RolloutBuffers, describe_implementation, fused_refusal
 from symreward.rl.network import StackedMLP
 from symreward.rl.ppo import _rollout_randomness, build_ppo_net, train_ppo
-from symreward.rl.ppo_impl import AmxPPO, FusedPPO, TorchPPO, make_ppo_impl
+from symreward.rl.ppo_impl import AgentStepPPO, FusedPPO, TorchPPO, make_ppo_impl
 from symreward.rl.rng import AgentStreams
 
 ENVS = ["MountainCar-v0", "Acrobot-v1"]
@@ -94,10 +94,11 @@ def test_the_trainers_pick_the_fused_implementation(name: str, algo: str,
         else:
             train_dqn(agents, DQNConfig(total_timesteps=100, learning_starts=50,
                                         precision=precision))
-    fp32_type = FusedPPO if algo == "ppo" else FusedDQN
-    amx_type = AmxPPO if algo == "ppo" else AmxDQN
-    assert type(chosen[0]) is fp32_type
-    assert type(chosen[1]) is (amx_type if _has_amx() else fp32_type)
+    bmm_type = FusedPPO if algo == "ppo" else FusedDQN
+    agent_type = AgentStepPPO if algo == "ppo" else AgentStepDQN
+    lib = kernels()
+    assert type(chosen[0]) is (agent_type if lib.has_f32_fma else bmm_type)  # fp32
+    assert type(chosen[1]) is (agent_type if _has_amx() else bmm_type)       # bf16
 
 
 # --- the implementations through the protocol ------------------------------------------------
@@ -111,16 +112,22 @@ def test_ppo_implementations_agree_through_the_protocol(name: str) -> None:
     """Rollout (3 actions sampled by the inverse CDF), critic values and one update phase on
     rows of D + 5, each through ``PPOImpl``: the fused fp32 kernels reproduce the torch
     reference (same actions and observations; values, losses and weights to fp32 rounding), and
-    the bmm kernels' update does not depend on the agent groups."""
+    the bmm kernels' update does not depend on the agent groups; the fp32 agent-by-agent
+    path (FMA microkernels) agrees too."""
     spec = ENV_SPECS[name]
     D, A = spec.obs_dim, spec.num_actions
     cfg = PPOConfig(precision="fp32", num_steps=64)
     K, E, T, N = len(SEEDS), cfg.num_envs, cfg.num_steps, cfg.batch_size
+    agent_type = AgentStepPPO if kernels().has_f32_fma else FusedPPO
     runs = []
-    for use_fused, group in ((False, 2), (True, 2), (True, None)):
+    for use_fused, group, agent_steps, want in ((False, 2, False, TorchPPO),
+                                                (True, 2, False, FusedPPO),
+                                                (True, None, False, FusedPPO),
+                                                (True, None, True, agent_type)):
         net = build_ppo_net(SEEDS, cfg, device=CPU, obs_dim=D, n_actions=A)
-        impl = make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=group)
-        assert type(impl) is (FusedPPO if use_fused else TorchPPO)
+        impl = make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=group,
+                             agent_steps=agent_steps)
+        assert type(impl) is want
         streams = AgentStreams(SEEDS)
         logit_u, noise = _rollout_randomness(streams, 1, T, K * E, spec.noise_dim)
         env = _env(name, K * E)
@@ -168,12 +175,15 @@ def test_dqn_implementations_agree_with_integer_random_actions(name: str) -> Non
     rows = torch.randint(0, 200, (K, cfg.batch_size), generator=gen)
     rows += torch.arange(K)[:, None] * 200
     runs = []
-    for use_fused in (False, True):
+    agent_type = AgentStepDQN if kernels().has_f32_fma else FusedDQN
+    for use_fused, agent_steps, want in ((False, False, TorchDQN), (True, False, FusedDQN),
+                                         (True, True, agent_type)):
         qnet = build_q_net(SEEDS, cfg, device=CPU, obs_dim=D, n_actions=A)
         target = StackedMLP(K, qnet.sizes, activation="relu", device=CPU)
         target.flat.copy_(qnet.flat)
-        impl = make_dqn_impl(qnet, target, cfg, use_fused=use_fused, agent_group=2)
-        assert type(impl) is (FusedDQN if use_fused else TorchDQN)
+        impl = make_dqn_impl(qnet, target, cfg, use_fused=use_fused, agent_group=2,
+                             agent_steps=agent_steps)
+        assert type(impl) is want
         env = _env(name, K * E)
         start = torch.full((K * E, spec.noise_dim), 0.5, dtype=torch.float64)
         obs = env.reset_states(start).view(K, E, D)
@@ -187,16 +197,17 @@ def test_dqn_implementations_agree_with_integer_random_actions(name: str) -> Non
         greedy = impl.greedy_rollout(_env(name, 2 * K),
                                      torch.full((K, 2, spec.noise_dim), 0.3, dtype=torch.float64))
         runs.append((buf.actions.clone(), td, q, qnet.flat.clone(), greedy))
-    (a0, td0, q0, w0, g0), (a1, td1, q1, w1, g1) = runs
-    assert a0.dtype == torch.int64 and torch.equal(a0, a1)
-    explore = u < eps.view(T, 1, 1)
-    assert bool(explore.any()) and torch.equal(a1[explore], rand_a[explore])
-    assert set(a1[explore].unique().tolist()) == {0, 1, 2}
-    torch.testing.assert_close(td1, td0, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(q1, q0, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(w1, w0, rtol=1e-4, atol=1e-5)
-    np.testing.assert_array_equal(g0[0], g1[0])
-    np.testing.assert_array_equal(g0[1], g1[1])
+    (a0, td0, q0, w0, g0) = runs[0]
+    for a1, td1, q1, w1, g1 in runs[1:]:
+        assert a0.dtype == torch.int64 and torch.equal(a0, a1)
+        explore = u < eps.view(T, 1, 1)
+        assert bool(explore.any()) and torch.equal(a1[explore], rand_a[explore])
+        assert set(a1[explore].unique().tolist()) == {0, 1, 2}
+        torch.testing.assert_close(td1, td0, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(q1, q0, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(w1, w0, rtol=1e-4, atol=1e-5)
+        np.testing.assert_array_equal(g0[0], g1[0])
+        np.testing.assert_array_equal(g0[1], g1[1])
 
 
 # --- whole trainings ---------------------------------------------------------------------------

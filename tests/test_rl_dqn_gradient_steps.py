@@ -86,7 +86,7 @@ def test_each_train_takes_its_gradient_steps(implementation: str,
         monkeypatch.setattr(cls, "sync_target", spy_sync)
 
     spy(TorchDQN)
-    spy(FusedDQN)  # (AmxDQN inherits it)
+    spy(FusedDQN)  # (AgentStepDQN inherits it)
     results = {}
     for G in (1, 3):
         calls[G], syncs[G] = [], 0

@@ -13,12 +13,12 @@ from symreward.envs.cartpole import BatchedCartPole
 from symreward.envs.params import CartPoleParams
 from symreward.rl import DQNConfig, PPOConfig
 from symreward.rl.dqn import build_q_net
-from symreward.rl.dqn_impl import AmxDQN, FusedDQN, TorchDQN, make_dqn_impl
+from symreward.rl.dqn_impl import AgentStepDQN, FusedDQN, TorchDQN, make_dqn_impl
 from symreward.rl.fused import RolloutBuffers
 from symreward.native import kernels
 from symreward.rl.network import StackedMLP
 from symreward.rl.ppo import _rollout_randomness, build_ppo_net
-from symreward.rl.ppo_impl import AmxPPO, FusedPPO, TorchPPO, make_ppo_impl
+from symreward.rl.ppo_impl import AgentStepPPO, FusedPPO, TorchPPO, make_ppo_impl
 from symreward.rl.rng import AgentStreams
 
 SEEDS = [3, 11, 40]
@@ -49,22 +49,47 @@ def test_torch_is_chosen_when_the_kernels_are_not_asked_for() -> None:
     assert isinstance(_dqn(DQNConfig(), use_fused=False)[2], TorchDQN)
 
 
+def _has_f32_fma() -> bool:
+    lib = kernels()
+    return lib is not None and bool(lib.has_f32_fma)
+
+
 @needs_kernels
-@pytest.mark.parametrize("precision, num_steps, amx", [("fp32", 128, False), ("bf16", 48, False),
-                                                       ("bf16", 128, True)])
-def test_one_implementation_per_path(precision: str, num_steps: int, amx: bool) -> None:
-    """fp32, or bf16 with minibatches that are no multiple of 32: the bmm kernels; bf16 with
-    the standard sizes on an AMX CPU: the AMX kernels."""
-    if amx and not _has_amx():
+@pytest.mark.parametrize("precision, num_steps, agent_steps", [
+    ("fp32", 128, "f32"), ("fp32", 126, None), ("bf16", 48, None), ("bf16", 128, "amx")])
+def test_one_implementation_per_path(precision: str, num_steps: int,
+                                     agent_steps: str | None) -> None:
+    """Agent by agent where the standard sizes and the rows allow it: fp32 on the FMA
+    microkernels (a multiple of 4 rows, an AVX2/FMA build), bf16 on AMX tiles (a multiple of
+    32, an AMX CPU); otherwise the bmm kernels. (PPO's minibatch: 4 envs x num_steps / 4.)"""
+    if agent_steps == "amx" and not _has_amx():
         pytest.skip("no AMX on this CPU")
+    if agent_steps == "f32" and not _has_f32_fma():
+        pytest.skip("no AVX2/FMA build of the fp32 microkernels")
     ppo = _ppo(PPOConfig(precision=precision, num_steps=num_steps), use_fused=True)[1]
-    assert type(ppo) is (AmxPPO if amx else FusedPPO)
+    assert type(ppo) is (AgentStepPPO if agent_steps else FusedPPO)
+    assert ppo.fused.agent_steps == agent_steps
     dqn = _dqn(DQNConfig(precision=precision, batch_size=num_steps), use_fused=True)[2]
-    assert type(dqn) is (AmxDQN if amx else FusedDQN)
-    # the thesis's 120-84 Q-network: AMX tiles take 64-64 only, so the bmm kernels train it
+    assert type(dqn) is (AgentStepDQN if agent_steps else FusedDQN)
+    # the thesis's 120-84 Q-network: the agent-by-agent paths take 64-64 only
     wide = _dqn(DQNConfig(precision=precision, batch_size=num_steps, hidden=(120, 84)),
                 use_fused=True)[2]
     assert type(wide) is FusedDQN
+
+
+@needs_kernels
+def test_bmm_keeps_the_kernels_around_torchs_bmm() -> None:
+    """implementation="bmm" (the path agent by agent replaces, kept to compare): never agent by
+    agent, whatever the sizes and the CPU."""
+    for precision in ("fp32", "bf16"):
+        cfg = PPOConfig(precision=precision, num_steps=128)
+        net = build_ppo_net(SEEDS, cfg, device=CPU)
+        impl = make_ppo_impl(net, cfg, use_fused=True, agent_group=2, agent_steps=False)
+        assert type(impl) is FusedPPO and impl.fused.agent_steps is None
+        qnet, target, dqn = _dqn(DQNConfig(precision=precision), use_fused=True)
+        dqn = make_dqn_impl(qnet, target, DQNConfig(precision=precision), use_fused=True,
+                            agent_group=2, agent_steps=False)
+        assert type(dqn) is FusedDQN
 
 
 def _ppo_rollout_inputs(cfg: PPOConfig):

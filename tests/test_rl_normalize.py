@@ -33,7 +33,7 @@ from symreward.rl.evaluation import eval_reset_noise, greedy_policy, greedy_roll
 from symreward.rl.fused import RolloutBuffers
 from symreward.rl.normalize import Normalizer, RunningMeanStd
 from symreward.rl.ppo import _rollout_randomness, build_ppo_net, train_ppo
-from symreward.rl.ppo_impl import FusedPPO, TorchPPO, make_ppo_impl
+from symreward.rl.ppo_impl import AgentStepPPO, FusedPPO, TorchPPO, make_ppo_impl
 from symreward.rl.rng import AgentStreams
 from symreward.rl.shaping import PopulationShaping
 
@@ -258,7 +258,8 @@ def test_the_rollouts_agree_through_the_protocol(name: str) -> None:
     for use_fused in (False, True):
         net = build_ppo_net(seeds, cfg, device=torch.device("cpu"), obs_dim=D, n_actions=A)
         impl = make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=None)
-        assert type(impl) is (FusedPPO if use_fused else TorchPPO)
+        # (the fused rollout is the same whichever fused class does the updates)
+        assert isinstance(impl, (FusedPPO, AgentStepPPO) if use_fused else TorchPPO)
         streams = AgentStreams(seeds)
         logit_u, noise = _rollout_randomness(streams, 1, T, K * E, spec.noise_dim)
         env = spec.make_env([spec.make_params()] * (K * E))

@@ -23,6 +23,7 @@ def text_report(result: dict[str, Any], algos: Sequence[str]) -> list[str]:
     env = result.get("env", "CartPole")
     lines = [f"training: {impl['kernels']} kernels, {impl['precision']} hidden matmuls"
              + (", AMX" if impl.get("amx") == "yes" else "")
+             + (f", agent by agent: {impl['agent_steps']}" if "agent_steps" in impl else "")
              + (f" ({impl['why']})" if "why" in impl else "")
              + ("" if env == "CartPole" else f"; environment {env}")]
     if result.get("interrupted"):

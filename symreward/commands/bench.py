@@ -36,9 +36,11 @@ def _parse_agents(text: str) -> list[int]:
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--precision", type=click.Choice(PRECISIONS), default="auto",
               show_default=True, help="Hidden-matmul precision of the fused kernels.")
-@click.option("--implementation", type=click.Choice(["auto", "torch"]), default="auto",
-              show_default=True, help="auto: fused C kernels where they build; torch: the "
-              "reference torch implementation (to compare).")
+@click.option("--implementation", type=click.Choice(["auto", "bmm", "torch"]), default="auto",
+              show_default=True, help="auto: fused C kernels where they build, agent by agent "
+              "where the sizes allow (AMX tiles, or fp32 FMA microkernels); bmm: the fused "
+              "kernels with torch's bmm for the hidden matmuls (the path agent by agent "
+              "replaces); torch: the reference torch implementation (to compare).")
 @click.option("--eval-agents", type=click.IntRange(min=0), default=20, show_default=True,
               help="Population size at which to measure the periodic greedy evaluation's "
                    "overhead (every 5,120 steps, 5 episodes); 0 skips it.")

@@ -67,6 +67,15 @@ def _amx_ok(rc: int) -> None:
         raise RuntimeError("AMX tiles are not available in this process (arch_prctl refused)")
 
 
+def _f32_ok(rc: int) -> None:
+    if rc == -2:
+        raise ValueError("the fp32 steps take the standard sizes only (see abi.is_standard)")
+    if rc == -4:
+        raise RuntimeError("the fp32 agent-by-agent steps are not built here (no AVX2/FMA)")
+    if rc != 0:
+        raise ValueError("the fp32 steps need the trainer's fp32 W2^T and a multiple of 4 rows")
+
+
 def _bf(t: Tensor) -> int:
     if t.dtype == torch.bfloat16:
         return 1
@@ -97,6 +106,7 @@ class Kernels:
         self.lib = lib
         abi.bind(lib)
         self.has_amx = bool(lib.amx_enable())
+        self.has_f32_fma = bool(lib.f32_steps_fma())  # the fp32 steps' AVX2/FMA microkernel
         self._local = threading.local()
 
     def _scratch(self, net: MLPBuffers, rows: int) -> int:
@@ -242,14 +252,16 @@ class Kernels:
         return torch.empty(int(self.lib.amx_workspace_floats(rows)))
 
     def _amx_batch(self, a0: int, rows: Tensor, M: int, ws: Tensor, stats: Tensor,
-                   norms: Tensor, entries: int, width: int) -> abi.AMXBatch:
-        """The amx_batch_t of agents a0..a0 + rows.shape[0] - 1 with minibatches of M rows. The
-        C code trusts the sizes: refuse buffers too small for the call."""
+                   norms: Tensor, entries: int, width: int, *,
+                   multiple: int = AMX_ROWS) -> abi.AMXBatch:
+        """The amx_batch_t of agents a0..a0 + rows.shape[0] - 1 with minibatches of M rows (a
+        multiple of ``multiple``: AMX_ROWS for the AMX steps, 4 for the fp32 ones). The C code
+        trusts the sizes: refuse buffers too small for the call."""
         for t in (ws, stats, norms):
             _check(t, torch.float32)
-        if M % AMX_ROWS:
-            raise ValueError(f"the AMX steps need minibatches of a multiple of {AMX_ROWS} rows, "
-                             f"got {M}")
+        if M % multiple:
+            raise ValueError(f"the agent-by-agent steps need minibatches of a multiple of "
+                             f"{multiple} rows, got {M}")
         if ws.numel() < self.lib.amx_workspace_floats(M):
             raise ValueError(f"AMX workspace too small for minibatches of {M} rows")
         if stats.numel() < entries * width or norms.numel() < entries:
@@ -303,6 +315,51 @@ class Kernels:
                          target_W2v.data_ptr(), None)
         b = self._amx_batch(a0, batch, batch.shape[1], ws, stats, norms, batch.shape[0], 2)
         _amx_ok(self.lib.dqn_agents_step_amx(ctypes.byref(t), ctypes.byref(b), ctypes.byref(tt),
+                                             gamma, beta, ctypes.byref(hyper)))
+
+
+    # The fp32 agent-by-agent steps (CPUs without AMX): the AMX steps' calls with the trainer's
+    # fp32 W2^T (W2t) instead of its bf16 copies; minibatches of a multiple of 4 rows.
+    def ppo_agents_step_f32(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
+                            v: MLPBuffers, *, a0: int, mb: Tensor, coef: abi.PPOCoef,
+                            hyper: abi.Adam, W2t: Tensor, ws: Tensor, stats: Tensor,
+                            norms: Tensor) -> None:
+        """Whole PPO minibatch step of agents a0.. in fp32, as :meth:`ppo_agents_step_amx`."""
+        _check_rows(mb, ppo_row(params.sizes[0]), "mb")
+        t = self._trainer(params, grad, m, v, W2t=W2t)
+        b = self._amx_batch(a0, mb, mb.shape[1], ws, stats, norms, mb.shape[0], 3, multiple=4)
+        _f32_ok(self.lib.ppo_agents_step_f32(ctypes.byref(t), ctypes.byref(b), ctypes.byref(coef),
+                                             ctypes.byref(hyper)))
+
+    def ppo_update_f32(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers, v: MLPBuffers,
+                       *, a0: int, data: Tensor, minibatches: int, coef: abi.PPOCoef,
+                       hyper: abi.Adam, W2t: Tensor, ws: Tensor, stats: Tensor,
+                       norms: Tensor) -> None:
+        """A whole PPO update phase of agents a0.. in fp32, as :meth:`ppo_update_amx`."""
+        _check(data, torch.float32)
+        _check_rows(data, ppo_row(params.sizes[0]), "data")
+        K, rows = data.shape[0], data.shape[1]
+        if minibatches < 1 or rows % minibatches:
+            raise ValueError(f"{rows} rows per agent do not split into {minibatches} minibatches")
+        t = self._trainer(params, grad, m, v, W2t=W2t)
+        b = self._amx_batch(a0, data, rows // minibatches, ws, stats, norms, K * minibatches, 3,
+                            multiple=4)
+        _f32_ok(self.lib.ppo_update_f32(ctypes.byref(t), ctypes.byref(b), minibatches,
+                                        ctypes.byref(coef), ctypes.byref(hyper)))
+
+    def dqn_agents_step_f32(self, params: MLPBuffers, grad: MLPBuffers, m: MLPBuffers,
+                            v: MLPBuffers, target: MLPBuffers, *, a0: int, batch: Tensor,
+                            gamma: float, beta: float, hyper: abi.Adam, W2t: Tensor, ws: Tensor,
+                            stats: Tensor, norms: Tensor) -> None:
+        """Whole DQN step of agents a0.. in fp32, as :meth:`dqn_agents_step_amx`; the target
+        networks ``target`` in fp32."""
+        _check(batch, torch.float32)
+        _check_rows(batch, dqn_row(params.sizes[0]), "batch")
+        t = self._trainer(params, grad, m, v, W2t=W2t)
+        tt = abi.Trainer(target.address, None, None, None, None, None, None, None, None)
+        b = self._amx_batch(a0, batch, batch.shape[1], ws, stats, norms, batch.shape[0], 2,
+                            multiple=4)
+        _f32_ok(self.lib.dqn_agents_step_f32(ctypes.byref(t), ctypes.byref(b), ctypes.byref(tt),
                                              gamma, beta, ctypes.byref(hyper)))
 
     #: per env kind (rollout_t.env_kind): (state width, observation width, reset-noise width,

@@ -54,10 +54,11 @@ enum { STD_I = OBS_DIM, STD_H1 = 64, STD_H2 = 64, STD_O = 2, STD_O_MAX = 3 };
  * and Acrobot-v1 (classic.c). */
 enum env_kind { ENV_CARTPOLE = 0, ENV_MOUNTAINCAR = 1, ENV_ACROBOT = 2 };
 
-/* The AMX steps take minibatches of a multiple of AMX_ROWS rows. Their workspace (see
- * amx_workspace_floats) holds two slots of AMX_SLOT_FLOATS(M) floats, one per net trained at
- * once: h1, h2, dh1 (M x 64 fp32 each), out (M x STD_O_MAX fp32), then h1, h1^T, dz2 and dz2 in
- * VNNI layout as bf16 (M x 64 each, two per float), and AMX_SLOT_PAD floats of padding; after
+/* The AMX steps take minibatches of a multiple of AMX_ROWS rows (the fp32 steps of a multiple
+ * of 4). Their workspace (see amx_workspace_floats) holds two slots of AMX_SLOT_FLOATS(M)
+ * floats, one per net trained at once: h1, h2, dh1 (M x 64 fp32 each), out (M x STD_O_MAX
+ * fp32), then h1, h1^T, dz2 and dz2 in VNNI layout as bf16 (M x 64 each, two per float; the
+ * fp32 steps keep their fp32 dz2 there instead), and AMX_SLOT_PAD floats of padding; after
  * the slots, the loss gradients LOSS_ROWS_FLOATS(M, STD_O_MAX). */
 enum { AMX_ROWS = 32, AMX_SLOT_PAD = 32 };
 #define AMX_SLOT_FLOATS(M) ((3 * STD_H2 + STD_O_MAX + 4 * STD_H2 / 2) * (M) + AMX_SLOT_PAD)
@@ -225,6 +226,13 @@ int ppo_update_amx(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const
                    const adam_t *h);
 int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
                         float gamma, float beta, const adam_t *h);
+int ppo_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
+                        const adam_t *h);
+int ppo_update_f32(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
+                   const adam_t *h);
+int dqn_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
+                        float gamma, float beta, const adam_t *h);
+int f32_steps_fma(void);
 
 /* env.c */
 void cartpole_step(const cartpole_step_t *s, const env_consts_t *c);

@@ -967,6 +967,74 @@ int kernels_build_features(void) {
 }
 
 /* ---------------------------------------------------------------------------------------------
+ * Agent-by-agent steps: one agent at a time, from the input layer to Adam, so that its
+ * activations (~300 kB) stay in cache; the hidden matmuls on AMX tiles (bf16) or by fp32 FMA
+ * (below). Their workspace, one slot per net trained at once (see AMX_SLOT_FLOATS in common.h),
+ * and the size dispatch they share: only the standard sizes (I -> 64 -> 64 -> O, see STANDARD)
+ * take these paths; the exported steps return -2 (nothing done) for other sizes. */
+typedef struct {
+    float *h1, *h2, *dh1, *out;      /* (M, 64) x 3, (M, O) */
+    uint16_t *h1b, *h1t, *dz2b, *dz2v; /* h1 bf16 (M, 64), its transpose (64, M), dz2 bf16 (M, 64)
+                                          and dz2 in VNNI layout */
+    float *dz2;                        /* the fp32 steps' dz2 (M, 64), over h1b and h1t */
+} amx_ws_t;
+
+/* workspace of one net inside a float buffer: AMX_SLOT_FLOATS(M) floats (see common.h) */
+static amx_ws_t amx_slot(float *base, int64_t M) {
+    amx_ws_t w;
+    w.h1 = base;
+    w.h2 = w.h1 + M * STD_H1;
+    w.dh1 = w.h2 + M * STD_H2;
+    w.out = w.dh1 + M * STD_H1;
+    uint16_t *u = (uint16_t *)(w.out + M * STD_O_MAX);
+    w.h1b = u;
+    w.h1t = u + M * STD_H1;
+    w.dz2b = u + 2 * M * STD_H1;
+    w.dz2v = u + 3 * M * STD_H1;
+    w.dz2 = (float *)u;
+    return w;
+}
+
+/* the two slots, then the loss rows' scratch (common.h) */
+int64_t amx_workspace_floats(int64_t M) {
+    return 2 * AMX_SLOT_FLOATS(M) + LOSS_ROWS_FLOATS(M, STD_O_MAX);
+}
+
+/* The pieces of an AMX step's workspace ws for M rows: a slot per net, the loss rows' scratch. */
+typedef struct {
+    amx_ws_t net[2];
+    float *adv, *dact, *dcrit; /* (M), (M, O), (M, O); DQN's dout is dact */
+} amx_parts_t;
+
+static amx_parts_t amx_parts(float *ws, int64_t M, int64_t O) {
+    amx_parts_t w;
+    w.net[0] = amx_slot(ws, M);
+    w.net[1] = amx_slot(ws + AMX_SLOT_FLOATS(M), M);
+    w.adv = ws + 2 * AMX_SLOT_FLOATS(M);
+    w.dact = w.adv + M;
+    w.dcrit = w.dact + M * O;
+    return w;
+}
+
+/* net p alone, on rows x (row stride xrs), as the loop nests above take it */
+static nets_t amx_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
+                      int act) {
+    const nets_t g = {.net = P, .nets = 1, .net0 = p, .net_step = 1, .nets_per_in = 1, .M = M,
+                      .x = x, .x_block_stride = 0, .x_row_stride = xrs, .act = act,
+                      .scratch = NULL};
+    return g;
+}
+
+/* Call body(..., I, O) with the standard sizes of net n as constants (see SIZE_DISPATCH);
+ * evaluates to -2 for any other size. */
+#define AMX_CASE_(n, I_, O_, body, ...) ((n)->I == I_ && (n)->O == O_) ? body(__VA_ARGS__, I_, O_) :
+#define AMX_DISPATCH(n, body, ...)                                                                 \
+    (!STANDARD(n) ? -2                                                                             \
+     : AMX_CASE_(n, 4, 2, body, __VA_ARGS__) AMX_CASE_(n, 2, 3, body, __VA_ARGS__)                 \
+       AMX_CASE_(n, 6, 3, body, __VA_ARGS__) AMX_CASE_(n, 2, 2, body, __VA_ARGS__)                 \
+       AMX_CASE_(n, 4, 3, body, __VA_ARGS__) AMX_CASE_(n, 6, 2, body, __VA_ARGS__) -2)
+
+/* ---------------------------------------------------------------------------------------------
  * AMX path (bf16 tiles, Intel Sapphire Rapids and later): one agent at a time, from the input
  * layer to Adam, so that its activations (~300 kB) stay in cache. Built when the compiler knows
  * the AMX intrinsics; used only where amx_enable() says the CPU and the kernel allow it. Only the
@@ -1034,57 +1102,6 @@ static void amx_mm64(const uint16_t *A, int64_t lda, const uint16_t *Bv, int64_t
     }
 }
 
-typedef struct {
-    float *h1, *h2, *dh1, *out;      /* (M, 64) x 3, (M, O) */
-    uint16_t *h1b, *h1t, *dz2b, *dz2v; /* h1 bf16 (M, 64), its transpose (64, M), dz2 bf16 (M, 64)
-                                          and dz2 in VNNI layout */
-} amx_ws_t;
-
-/* workspace of one net inside a float buffer: AMX_SLOT_FLOATS(M) floats (see common.h) */
-static amx_ws_t amx_slot(float *base, int64_t M) {
-    amx_ws_t w;
-    w.h1 = base;
-    w.h2 = w.h1 + M * STD_H1;
-    w.dh1 = w.h2 + M * STD_H2;
-    w.out = w.dh1 + M * STD_H1;
-    uint16_t *u = (uint16_t *)(w.out + M * STD_O_MAX);
-    w.h1b = u;
-    w.h1t = u + M * STD_H1;
-    w.dz2b = u + 2 * M * STD_H1;
-    w.dz2v = u + 3 * M * STD_H1;
-    return w;
-}
-
-/* the two slots, then the loss rows' scratch (common.h) */
-int64_t amx_workspace_floats(int64_t M) {
-    return 2 * AMX_SLOT_FLOATS(M) + LOSS_ROWS_FLOATS(M, STD_O_MAX);
-}
-
-/* The pieces of an AMX step's workspace ws for M rows: a slot per net, the loss rows' scratch. */
-typedef struct {
-    amx_ws_t net[2];
-    float *adv, *dact, *dcrit; /* (M), (M, O), (M, O); DQN's dout is dact */
-} amx_parts_t;
-
-static amx_parts_t amx_parts(float *ws, int64_t M, int64_t O) {
-    amx_parts_t w;
-    w.net[0] = amx_slot(ws, M);
-    w.net[1] = amx_slot(ws + AMX_SLOT_FLOATS(M), M);
-    w.adv = ws + 2 * AMX_SLOT_FLOATS(M);
-    w.dact = w.adv + M;
-    w.dcrit = w.dact + M * O;
-    return w;
-}
-
-/* net p alone, on rows x (row stride xrs), as the loop nests above take it */
-static nets_t amx_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
-                      int act) {
-    const nets_t g = {.net = P, .nets = 1, .net0 = p, .net_step = 1, .nets_per_in = 1, .M = M,
-                      .x = x, .x_block_stride = 0, .x_row_stride = xrs, .act = act,
-                      .scratch = NULL};
-    return g;
-}
-
 /* forward of net p (I inputs, O outputs: constants where inlined) on rows x (row stride xrs):
  * h1 (+ bf16 copies), z2 by AMX, h2, out */
 INLINE void amx_fwd_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
@@ -1140,15 +1157,6 @@ INLINE void ppo_agent_amx(const trainer_t *t, int64_t a, int64_t M, const float 
     amx_bwd_net(t->P, t->G, pa + 1, rows, row, M, ACT_TANH, w->dcrit, W2tv, &w->net[1], I, O);
     clip_adam(t, h, a, 1, 2, NULL, 0, norm);
 }
-
-/* Call body(..., I, O) with the standard sizes of net n as constants (see SIZE_DISPATCH);
- * evaluates to -2 for any other size. */
-#define AMX_CASE_(n, I_, O_, body, ...) ((n)->I == I_ && (n)->O == O_) ? body(__VA_ARGS__, I_, O_) :
-#define AMX_DISPATCH(n, body, ...)                                                                 \
-    (!STANDARD(n) ? -2                                                                             \
-     : AMX_CASE_(n, 4, 2, body, __VA_ARGS__) AMX_CASE_(n, 2, 3, body, __VA_ARGS__)                 \
-       AMX_CASE_(n, 6, 3, body, __VA_ARGS__) AMX_CASE_(n, 2, 2, body, __VA_ARGS__)                 \
-       AMX_CASE_(n, 4, 3, body, __VA_ARGS__) AMX_CASE_(n, 6, 2, body, __VA_ARGS__) -2)
 
 /* PPO minibatch step of the agents of b (see amx_batch_t, ppo_loss_bwd, clip_adam), agent by
  * agent. t: the trainer, whose W2b, W2v, W2tv Adam refreshes (its W2tb, W2t must be NULL).
@@ -1227,7 +1235,6 @@ int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_
 }
 #else
 int amx_enable(void) { return 0; }
-int64_t amx_workspace_floats(int64_t M) { (void)M; return 0; }
 int ppo_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
                         const adam_t *h) {
     (void)t, (void)b, (void)c, (void)h;
@@ -1243,4 +1250,193 @@ int dqn_agents_step_amx(const trainer_t *t, const amx_batch_t *b, const trainer_
     (void)t, (void)b, (void)target, (void)gamma, (void)beta, (void)h;
     return -1;
 }
+#endif
+
+/* ---------------------------------------------------------------------------------------------
+ * fp32 path of the agent-by-agent steps, for CPUs without AMX: the AMX steps' structure with the
+ * three hidden matmuls of a net (z2 = h1 W2, dh1 = dz2 W2^T, gW2 = h1^T dz2) in fp32 by
+ * register-blocked FMA microkernels. Built where the compiler targets AVX2 and FMA; elsewhere
+ * the exported steps return -4 (nothing done) and the trainers keep torch's bmm. The trainer
+ * keeps W2^T in fp32 (t->W2t, refreshed by clip_adam). */
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>  /* (again: harmless, guarded) */
+
+/* R rows (m..m+R-1) x 16 columns (n..n+15) of C = A @ B, R <= 6 (a constant where inlined): R x 2
+ * ymm accumulators; per k two loads of B, kept in registers (the empty asm stops the compiler
+ * from folding them into every FMA as a memory operand, which made the loop load-bound), and R
+ * broadcasts of A. */
+INLINE void mm_tile_f32(const float *restrict A, int64_t a_rs, int64_t a_ks,
+                        const float *restrict B, int64_t K, float *restrict C, const int R) {
+    __m256 c0[6], c1[6];
+    for (int r = 0; r < R; r++) c0[r] = c1[r] = _mm256_setzero_ps();
+    for (int64_t k = 0; k < K; k++) {
+        __m256 b0 = _mm256_loadu_ps(B + k * 64), b1 = _mm256_loadu_ps(B + k * 64 + 8);
+        __asm__("" : "+x"(b0), "+x"(b1));
+        const float *a = A + k * a_ks;
+        for (int r = 0; r < R; r++) {
+            const __m256 x = _mm256_broadcast_ss(a + r * a_rs);
+            c0[r] = _mm256_fmadd_ps(x, b0, c0[r]);
+            c1[r] = _mm256_fmadd_ps(x, b1, c1[r]);
+        }
+    }
+    for (int r = 0; r < R; r++) {
+        _mm256_storeu_ps(C + r * 64, c0[r]);
+        _mm256_storeu_ps(C + r * 64 + 8, c1[r]);
+    }
+}
+
+/* C (M, 64) = A (M, K) @ B (K, 64), fp32; A[m][k] at A + m * a_rs + k * a_ks (so A may be a
+ * transpose), B and C row-major. Tiles of 6 rows x 16 columns (12 accumulators, 8 loads per 12
+ * FMAs: the two FMA pipes, not the loads, set the pace), the last M % 6 rows in one smaller
+ * tile. */
+static void mm64_f32(const float *restrict A, int64_t a_rs, int64_t a_ks,
+                     const float *restrict B, int64_t M, int64_t K, float *restrict C) {
+    int64_t m = 0;
+    for (; m + 6 <= M; m += 6)
+        for (int64_t n = 0; n < 64; n += 16)
+            mm_tile_f32(A + m * a_rs, a_rs, a_ks, B + n, K, C + m * 64 + n, 6);
+    const int rest = (int)(M - m);
+    for (int64_t n = 0; n < 64 && rest; n += 16) {
+        const float *a = A + m * a_rs;
+        float *c = C + m * 64 + n;
+        switch (rest) {
+        case 1: mm_tile_f32(a, a_rs, a_ks, B + n, K, c, 1); break;
+        case 2: mm_tile_f32(a, a_rs, a_ks, B + n, K, c, 2); break;
+        case 3: mm_tile_f32(a, a_rs, a_ks, B + n, K, c, 3); break;
+        case 4: mm_tile_f32(a, a_rs, a_ks, B + n, K, c, 4); break;
+        default: mm_tile_f32(a, a_rs, a_ks, B + n, K, c, 5); break;
+        }
+    }
+}
+
+/* forward of net p on rows x (row stride xrs), as amx_fwd_net: h1, z2 = h1 W2 into h2, then
+ * h2 = act(z2 + b2) and out */
+INLINE void f32_fwd_net(const mlp_t *P, int64_t p, const float *x, int64_t xrs, int64_t M,
+                        int act, amx_ws_t *w, const int64_t I, const int64_t O) {
+    const nets_t g = amx_net(P, p, x, xrs, M, act);
+    float w3t_[STD_O_MAX * STD_H2], hrow_[STD_H2];
+    hidden1_fwd_body(&g, w->h1, NULL, I, STD_H1, STD_H2, O);
+    mm64_f32(w->h1, STD_H1, 1, P->W2 + p * STD_H1 * STD_H2, M, STD_H1, w->h2);
+    head_fwd_body(&g, w->h2, 0, w->h2, w->out, w3t_, hrow_, I, STD_H1, STD_H2, O);
+}
+
+/* backward of net p from dout (M, O), as amx_bwd_net: every gradient of the net into G; W2t
+ * the trainer's fp32 W2^T of every net */
+INLINE void f32_bwd_net(const mlp_t *P, const mlp_t *G, int64_t p, const float *x, int64_t xrs,
+                        int64_t M, int act, const float *dout, const float *W2t, amx_ws_t *w,
+                        const int64_t I, const int64_t O) {
+    const int64_t H = STD_H2, HH = STD_H1 * STD_H2;
+    float w3t[STD_O_MAX * STD_H2], g3t[STD_O_MAX * STD_H2], gb2[STD_H2], dz[STD_H2];
+    float gw1[6 * STD_H1], gb1[STD_H1], dz1[STD_H1];
+    head_bwd_net(M, H, O, w->h2, dout, P->W3 + p * H * O, act, G->W3 + p * H * O, G->b3 + p * O,
+                 w->dz2, 0, G->b2 + p * H, w3t, g3t, gb2, dz);
+    mm64_f32(w->dz2, H, 1, W2t + p * HH, M, H, w->dh1);      /* dh1 = dz2 W2^T */
+    mm64_f32(w->h1, 1, STD_H1, w->dz2, STD_H1, M, G->W2 + p * HH); /* gW2 = h1^T dz2 */
+    const nets_t g = amx_net(P, p, x, xrs, M, act);
+    hidden1_bwd_body(&g, G, w->h1, w->dh1, 0, gw1, gb1, dz1, I, STD_H1, STD_H2, O);
+}
+
+/* One PPO minibatch step of agent a (nets 2a, 2a + 1), as ppo_agent_amx. */
+INLINE void ppo_agent_f32(const trainer_t *t, int64_t a, int64_t M, const float *rows,
+                          const ppo_coef_t *c, const adam_t *h, amx_parts_t *w, float *stats,
+                          float *norm, const int64_t I, const int64_t O) {
+    const int64_t pa = 2 * a, row = PPO_ROW_FLOATS(I);
+    f32_fwd_net(t->P, pa, rows, row, M, ACT_TANH, &w->net[0], I, O);
+    f32_fwd_net(t->P, pa + 1, rows, row, M, ACT_TANH, &w->net[1], I, O);
+    ppo_loss_rows(rows, M, w->net[0].out, w->net[1].out, c, w->adv, w->dact, w->dcrit, stats,
+                  I, O);
+    f32_bwd_net(t->P, t->G, pa, rows, row, M, ACT_TANH, w->dact, t->W2t, &w->net[0], I, O);
+    f32_bwd_net(t->P, t->G, pa + 1, rows, row, M, ACT_TANH, w->dcrit, t->W2t, &w->net[1], I, O);
+    clip_adam(t, h, a, 1, 2, NULL, 0, norm);
+}
+
+/* The fp32 steps need the trainer's fp32 W2^T and M a multiple of 4: -3 (nothing done) if not. */
+static int f32_usable(const trainer_t *t, int64_t M) { return t->W2t && M > 0 && M % 4 == 0; }
+
+INLINE int ppo_agents_step_f32_body(const trainer_t *t, const amx_batch_t *b,
+                                    const ppo_coef_t *c, const adam_t *h, const int64_t I,
+                                    const int64_t O) {
+    amx_parts_t w = amx_parts(b->ws, b->M, O);
+    for (int64_t k = 0; k < b->K; k++)
+        ppo_agent_f32(t, b->a0 + k, b->M, b->rows + k * b->agent_stride, c, h, &w,
+                      b->stats + 3 * k, b->norms + k, I, O);
+    return 0;
+}
+
+/* ppo_agents_step_amx in fp32 (t->W2t refreshed, its bf16 copies NULL). */
+int ppo_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
+                        const adam_t *h) {
+    if (!f32_usable(t, b->M)) return -3;
+    return AMX_DISPATCH(t->P, ppo_agents_step_f32_body, t, b, c, h);
+}
+
+INLINE int ppo_update_f32_body(const trainer_t *t, const amx_batch_t *b, int64_t n_mb,
+                               const ppo_coef_t *c, const adam_t *h, const int64_t I,
+                               const int64_t O) {
+    const int64_t M = b->M;
+    amx_parts_t w = amx_parts(b->ws, M, O);
+    for (int64_t k = 0; k < b->K; k++)
+        for (int64_t i = 0; i < n_mb; i++) {
+            adam_t hi = *h;
+            hi.step = h->step + i;
+            ppo_agent_f32(t, b->a0 + k, M,
+                          b->rows + k * b->agent_stride + i * M * PPO_ROW_FLOATS(I), c, &hi, &w,
+                          b->stats + (k * n_mb + i) * 3, b->norms + k * n_mb + i, I, O);
+        }
+    return 0;
+}
+
+/* ppo_update_amx in fp32: a whole update phase, agent by agent. */
+int ppo_update_f32(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
+                   const adam_t *h) {
+    if (!f32_usable(t, b->M)) return -3;
+    return AMX_DISPATCH(t->P, ppo_update_f32_body, t, b, n_mb, c, h);
+}
+
+INLINE int dqn_agents_step_f32_body(const trainer_t *t, const amx_batch_t *b,
+                                    const trainer_t *target, float gamma, float beta,
+                                    const adam_t *h, const int64_t I, const int64_t O) {
+    const int64_t M = b->M, row = DQN_ROW_FLOATS(I);
+    amx_parts_t w = amx_parts(b->ws, M, O);
+    for (int64_t k = 0; k < b->K; k++) {
+        const float *rows = b->rows + k * b->agent_stride;
+        const int64_t p = b->a0 + k;
+        f32_fwd_net(target->P, p, rows + I /* the next observation */, row, M, ACT_RELU,
+                    &w.net[1], I, O);
+        f32_fwd_net(t->P, p, rows + DQN_OBS, row, M, ACT_RELU, &w.net[0], I, O);
+        dqn_loss_rows(rows, M, w.net[0].out, w.net[1].out, gamma, beta, w.dact, b->stats + 2 * k,
+                      I, O);
+        f32_bwd_net(t->P, t->G, p, rows, row, M, ACT_RELU, w.dact, t->W2t, &w.net[0], I, O);
+        clip_adam(t, h, p, 1, 1, NULL, 0, b->norms + k);
+    }
+    return 0;
+}
+
+/* dqn_agents_step_amx in fp32: target->P's fp32 weights give the target values. */
+int dqn_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
+                        float gamma, float beta, const adam_t *h) {
+    if (!f32_usable(t, b->M)) return -3;
+    if (target->P->I != t->P->I || target->P->O != t->P->O) return -2;
+    return AMX_DISPATCH(t->P, dqn_agents_step_f32_body, t, b, target, gamma, beta, h);
+}
+
+/* 1: the fp32 agent-by-agent steps are built (AVX2 + FMA) */
+int f32_steps_fma(void) { return 1; }
+#else
+int ppo_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const ppo_coef_t *c,
+                        const adam_t *h) {
+    (void)t, (void)b, (void)c, (void)h;
+    return -4;
+}
+int ppo_update_f32(const trainer_t *t, const amx_batch_t *b, int64_t n_mb, const ppo_coef_t *c,
+                   const adam_t *h) {
+    (void)t, (void)b, (void)n_mb, (void)c, (void)h;
+    return -4;
+}
+int dqn_agents_step_f32(const trainer_t *t, const amx_batch_t *b, const trainer_t *target,
+                        float gamma, float beta, const adam_t *h) {
+    (void)t, (void)b, (void)target, (void)gamma, (void)beta, (void)h;
+    return -4;
+}
+int f32_steps_fma(void) { return 0; }
 #endif

@@ -78,12 +78,14 @@ def train_dqn(agents: Sequence[AgentSpec], config: DQNConfig, *, device: str | t
     ``agent_group``: agents per block in the train step (a speed knob only; None = all).
     ``num_threads``: torch threads while training (see ``train_population``).
     ``keep_params``: put each agent's final Q-network weights in ``TrainingResult.params``.
-    ``implementation``: "auto" (fused CPU kernels where they apply) or "torch" (reference code).
+    ``implementation``: "auto" (fused CPU kernels where they apply), "bmm" (the fused kernels
+    with torch's bmm for the hidden matmuls) or "torch" (reference code).
     """
     device = torch.device(device)
+    _check_implementation(implementation)
     with torch_threads(num_threads), torch.inference_mode():
         return _train(agents, config, device, progress, shaping, keep_params, agent_group,
-                      _check_implementation(implementation))
+                      implementation)
 
 
 def _epsilon(cfg: DQNConfig, step: int) -> float:
@@ -121,14 +123,14 @@ class _DQNRun:
 
 def _setup(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
            shaping: PopulationShaping | None, agent_group: int | None,
-           use_fused: bool) -> _DQNRun:
+           implementation: str) -> _DQNRun:
     """Build everything the training loop of :func:`_train` reads, up to the first
     observations (the initial reset, from the agents' ``init_reset`` streams)."""
     K, E, F = len(agents), cfg.num_envs, cfg.train_frequency
     seeds = [a.seed for a in agents]
     spec = agents_spec(agents)
     D, A = spec.obs_dim, spec.num_actions
-    use_fused = use_fused_for(spec, use_fused)
+    use_fused = use_fused_for(spec, implementation != "torch")
     if shaping is None:
         shaping = PopulationShaping([a.shaping for a in agents], device=device, env=spec)
     env = spec.make_env([a.env for a in agents for _ in range(E)], device=device)
@@ -136,7 +138,8 @@ def _setup(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
     qnet = build_q_net(seeds, cfg, device=device, obs_dim=D, n_actions=A)
     target = StackedMLP(K, qnet.sizes, activation="relu", device=device)
     target.flat.copy_(qnet.flat)
-    impl = make_dqn_impl(qnet, target, cfg, use_fused=use_fused, agent_group=agent_group)
+    impl = make_dqn_impl(qnet, target, cfg, use_fused=use_fused, agent_group=agent_group,
+                         agent_steps=implementation == "auto")
     evaluator = (PeriodicEvaluator(seeds, [a.env for a in agents], cfg.eval, impl.greedy_rollout,
                                    device=device) if cfg.eval is not None else None)
     episodes = _ChunkedTracker(EpisodeTracker(K, E, device=device), spec)
@@ -162,10 +165,10 @@ def _setup(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
 def _train(agents: Sequence[AgentSpec], cfg: DQNConfig, device: torch.device,
            progress: Callable[[int, int], None] | None,
            shaping: PopulationShaping | None, keep_params: bool,
-           agent_group: int | None, use_fused: bool) -> list[TrainingResult]:
+           agent_group: int | None, implementation: str) -> list[TrainingResult]:
     """The DQN training of :func:`train_dqn`: setup, the loop of rollouts and trains, results."""
     E, F, G, n_iter = cfg.num_envs, cfg.train_frequency, cfg.gradient_steps, cfg.num_iterations
-    run = _setup(agents, cfg, device, shaping, agent_group, use_fused)
+    run = _setup(agents, cfg, device, shaping, agent_group, implementation)
     spec, env, streams, impl, buf = run.spec, run.env, run.streams, run.impl, run.buf
     shaping, episodes, replay, randomness = run.shaping, run.episodes, run.replay, run.randomness
     td_all, q_all, td_g, q_g = run.td_all, run.q_all, run.td_g, run.q_g

@@ -7,8 +7,9 @@ target syncs); everything that depends on *how* the Q-networks run lives here, b
 * :class:`TorchDQN`: the reference, plain torch (any device, any network size);
 * :class:`FusedDQN`: the fused C kernels around torch's bmm (CPU, two hidden layers), group of
   agents by group of agents;
-* :class:`AmxDQN`: the fused C kernels with the hidden matmuls on AMX tiles, agent by agent in
-  one C call per TD update (so all agents form one group: one gather, one call).
+* :class:`AgentStepDQN`: the fused C kernels agent by agent in one C call per TD update (so all
+  agents form one group: one gather, one call), the hidden matmuls on AMX tiles (bf16) or by
+  the fp32 FMA microkernels (``FusedMLPTrainer.agent_steps``).
 
 :func:`make_dqn_impl` picks one from (implementation, precision, device, sizes), once.
 """
@@ -30,7 +31,8 @@ from symreward.rl.network import StackedAdam, StackedMLP, per_agent_clip_
 if TYPE_CHECKING:
     from symreward.rl.config import DQNConfig
 
-__all__ = ["DQNImpl", "TorchDQN", "FusedDQN", "AmxDQN", "make_dqn_impl", "dqn_train_grads",
+__all__ = ["DQNImpl", "TorchDQN", "FusedDQN", "AgentStepDQN", "make_dqn_impl",
+           "dqn_train_grads",
            "REPLAY_COLS"]
 
 OBS_DIM = 4
@@ -69,22 +71,25 @@ class DQNImpl(Protocol):
 
 
 def make_dqn_impl(qnet: StackedMLP, target: StackedMLP, cfg: DQNConfig, *, use_fused: bool,
-                  agent_group: int | None) -> DQNImpl:
+                  agent_group: int | None, agent_steps: bool = True) -> DQNImpl:
     """The implementation for ``qnet`` (and its ``target``) and ``cfg``: AMX or bmm fused
     kernels where :func:`symreward.rl.fused.make_fused_trainer` applies (and ``use_fused``), else
-    torch. ``agent_group``: agents per block of the TD update (a speed knob only; None = all)."""
+    torch. ``agent_group``: agents per block of the TD update (a speed knob only; None = all).
+    ``agent_steps`` False: the bmm kernels even where an agent-by-agent path applies."""
     group = qnet.n if agent_group is None else max(1, int(agent_group))
     fused = (make_fused_trainer(qnet, nets_per_agent=1, precision=cfg.precision, eps=cfg.adam_eps,
-                                batch_rows=cfg.batch_size, weight_decay=cfg.weight_decay)
+                                batch_rows=cfg.batch_size, weight_decay=cfg.weight_decay,
+                                agent_steps=agent_steps)
              if use_fused else None)
     if fused is None:
         return TorchDQN(qnet, target, cfg, group)
     # the target network only runs forward passes: its trainer's Adam state stays unused
     fused_target = make_fused_trainer(target, nets_per_agent=1, precision=cfg.precision,
-                                      eps=cfg.adam_eps, batch_rows=cfg.batch_size)
+                                      eps=cfg.adam_eps, batch_rows=cfg.batch_size,
+                                      agent_steps=agent_steps)
     assert fused_target is not None  # same device, sizes and library as ``fused``
-    if fused.amx and fused_target.amx:
-        return AmxDQN(fused, fused_target, cfg)
+    if fused.agent_steps is not None and fused.agent_steps == fused_target.agent_steps:
+        return AgentStepDQN(fused, fused_target, cfg)
     return FusedDQN(fused, fused_target, cfg, group)
 
 
@@ -225,9 +230,10 @@ class FusedDQN:
         self.target.refresh_shadows()
 
 
-class AmxDQN(FusedDQN):
-    """Fused C kernels on AMX tiles: :meth:`FusedMLPTrainer.dqn_step` runs agent by agent anyway,
-    so every agent is in one group (one gather, one call per TD update)."""
+class AgentStepDQN(FusedDQN):
+    """Fused C kernels agent by agent (AMX tiles or fp32 FMA, ``FusedMLPTrainer.agent_steps``):
+    :meth:`FusedMLPTrainer.dqn_step` runs agent by agent anyway, so every agent is in one group
+    (one gather, one call per TD update)."""
 
     def __init__(self, fused: FusedMLPTrainer, target: FusedMLPTrainer, cfg: DQNConfig) -> None:
         super().__init__(fused, target, cfg, group=fused.net.n)

@@ -48,16 +48,19 @@ __all__ = ["FusedMLPTrainer", "RolloutBuffers", "make_fused_trainer", "resolve_p
            "check_implementation", "IMPLEMENTATIONS", "describe_implementation", "fused_refusal",
            "NATIVE_ENV_CLASSES"]
 
-IMPLEMENTATIONS = ("auto", "torch")
+IMPLEMENTATIONS = ("auto", "bmm", "torch")
 Precision = Literal["bf16", "fp32"]
 
 
 def check_implementation(implementation: str) -> bool:
-    """Validate a trainer's ``implementation`` argument; True if the fused kernels may be used."""
+    """Validate a trainer's ``implementation`` argument; True if the fused kernels may be used.
+    ``"auto"``: the fused kernels, agent by agent where ``FusedMLPTrainer.agent_steps`` allows;
+    ``"bmm"``: the fused kernels with torch's bmm for the hidden matmuls always (the path the
+    agent-by-agent steps replace, kept to compare); ``"torch"``: the reference."""
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, "
                          f"got {implementation!r}")
-    return implementation == "auto"
+    return implementation != "torch"
 
 
 def resolve_precision(precision: str) -> Precision:
@@ -146,10 +149,12 @@ class FusedMLPTrainer:
         precision: "bf16" or "fp32" for the hidden-to-hidden matmuls.
         betas, eps: Adam's.
         weight_decay: AdamW's decoupled weight decay (0: Adam).
-        batch_rows: rows of the training steps' minibatches. With bf16, the standard sizes
-            (``abi.is_standard``), a multiple of 32 rows and a CPU with AMX, each step runs
-            agent by agent in one C call on AMX tiles (``self.amx``); otherwise torch's bmm
-            does the hidden matmuls between the C kernels.
+        batch_rows: rows of the training steps' minibatches. With the standard sizes
+            (``abi.is_standard``), each step runs agent by agent in one C call
+            (``self.agent_steps``): ``"amx"`` on AMX tiles (bf16, a multiple of 32 rows, a CPU
+            with AMX), ``"f32"`` by the fp32 FMA microkernels (fp32, a multiple of 4 rows, a
+            build with AVX2 and FMA); otherwise (None) torch's bmm does the hidden matmuls
+            between the C kernels.
     """
 
     def __init__(self, net: StackedMLP, *, nets_per_agent: int, kernels: Kernels,
@@ -173,8 +178,13 @@ class FusedMLPTrainer:
         self.M1 = MLPBuffers(sizes, net._views(self.m_flat))
         self.M2 = MLPBuffers(sizes, net._views(self.v_flat))
         n, h1, h2 = net.n, sizes[1], sizes[2]
-        self.amx = (precision == "bf16" and kernels.has_amx and abi.is_standard(tuple(sizes))
-                    and batch_rows is not None and batch_rows % 32 == 0)
+        standard = abi.is_standard(tuple(sizes)) and batch_rows is not None
+        self.agent_steps: str | None = None
+        if standard and precision == "bf16" and kernels.has_amx and batch_rows % 32 == 0:
+            self.agent_steps = "amx"
+        elif standard and precision == "fp32" and kernels.has_f32_fma and batch_rows % 4 == 0:
+            self.agent_steps = "f32"
+        self.amx = self.agent_steps == "amx"
         self.W2v = self.W2tv = None
         if self.amx:
             self.W2 = torch.empty(n, h1, h2, dtype=torch.bfloat16)     # for rollouts, forward()
@@ -188,6 +198,8 @@ class FusedMLPTrainer:
         else:
             self.W2 = net.params[2]                                      # the fp32 weights
             self.W2t = torch.empty(n, h2, h1)                            # W2^T in fp32
+            if self.agent_steps == "f32":
+                self._amx_ws = kernels.amx_workspace(int(batch_rows))    # (the same layout)
         self.refresh_shadows()
         self._ws: dict[tuple[int, int], _Workspace] = {}
         self._amx_out: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}
@@ -274,6 +286,12 @@ class FusedMLPTrainer:
                                        W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws,
                                        stats=stats, norms=norms)
             return stats
+        if self.agent_steps == "f32":
+            stats, norms = self._amx_outputs(agents, 3)
+            self.k.ppo_agents_step_f32(self.P, self.G, self.M1, self.M2, a0=a0, mb=mb, coef=coef,
+                                       hyper=self._adam(lr, max_norm, step), W2t=self.W2t,
+                                       ws=self._amx_ws, stats=stats, norms=norms)
+            return stats
         x = mb[..., :self.net.sizes[0]]
         ws = self._bmm_forward(x, net0=2 * a0, nets=2 * agents, net_step=1, nets_per_in=2,
                                keep=True)
@@ -285,20 +303,27 @@ class FusedMLPTrainer:
 
     def ppo_update(self, data: Tensor, *, a0: int, minibatches: int, coef: object, lr: float,
                    max_norm: float, first_step: int) -> Tensor:
-        """A whole PPO update phase of agents ``a0..a0+K-1`` on AMX (requires ``self.amx``): data
-        (K, minibatches * M, 9) with minibatch i in rows [i M, (i + 1) M), Adam steps
-        first_step + i. Agent by agent, so each agent's parameters stay in cache. Returns stats
-        (K, minibatches, 3): loss, value loss, entropy."""
-        if not self.amx:
-            raise RuntimeError("ppo_update needs the AMX path (see FusedMLPTrainer.amx)")
+        """A whole PPO update phase of agents ``a0..a0+K-1`` agent by agent (requires
+        ``self.agent_steps``): data (K, minibatches * M, 9) with minibatch i in rows
+        [i M, (i + 1) M), Adam steps first_step + i. Agent by agent, so each agent's parameters
+        stay in cache. Returns stats (K, minibatches, 3): loss, value loss, entropy."""
+        if self.agent_steps is None:
+            raise RuntimeError("ppo_update needs an agent-by-agent path (see "
+                               "FusedMLPTrainer.agent_steps)")
         K = data.shape[0]
         stats = torch.empty(K, minibatches, 3)
         norms = torch.empty(K, minibatches)
-        self.k.ppo_update_amx(self.P, self.G, self.M1, self.M2, a0=a0, data=data.contiguous(),
-                              minibatches=minibatches, coef=coef,
-                              hyper=self._adam(lr, max_norm, first_step), W2b=self.W2,
-                              W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws, stats=stats,
-                              norms=norms)
+        hyper = self._adam(lr, max_norm, first_step)
+        if self.amx:
+            self.k.ppo_update_amx(self.P, self.G, self.M1, self.M2, a0=a0,
+                                  data=data.contiguous(), minibatches=minibatches, coef=coef,
+                                  hyper=hyper, W2b=self.W2, W2v=self.W2v, W2tv=self.W2tv,
+                                  ws=self._amx_ws, stats=stats, norms=norms)
+        else:
+            self.k.ppo_update_f32(self.P, self.G, self.M1, self.M2, a0=a0,
+                                  data=data.contiguous(), minibatches=minibatches, coef=coef,
+                                  hyper=hyper, W2t=self.W2t, ws=self._amx_ws, stats=stats,
+                                  norms=norms)
         return stats
 
     def rollout(self, env: NativeBatchedEnv, obs: Tensor, *, steps: int, u: Tensor,
@@ -413,6 +438,13 @@ class FusedMLPTrainer:
                                        W2v=self.W2v, W2tv=self.W2tv, ws=self._amx_ws,
                                        stats=stats, norms=norms)
             return stats
+        if self.agent_steps == "f32" and target.agent_steps == "f32":
+            stats, norms = self._amx_outputs(agents, 2)
+            self.k.dqn_agents_step_f32(self.P, self.G, self.M1, self.M2, target.P, a0=a0,
+                                       batch=batch, gamma=gamma, beta=beta,
+                                       hyper=self._adam(lr, max_norm, step), W2t=self.W2t,
+                                       ws=self._amx_ws, stats=stats, norms=norms)
+            return stats
         I = self.net.sizes[0]
         target_out = target.forward(batch[..., I:2 * I], net0=a0, nets=agents)
         x = batch[..., :I]
@@ -427,11 +459,13 @@ class FusedMLPTrainer:
 
 def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, eps: float,
                        betas: tuple[float, float] = (0.9, 0.999),
-                       batch_rows: int | None = None,
-                       weight_decay: float = 0.0) -> FusedMLPTrainer | None:
+                       batch_rows: int | None = None, weight_decay: float = 0.0,
+                       agent_steps: bool = True) -> FusedMLPTrainer | None:
     """A :class:`FusedMLPTrainer` for ``net``, or None where the trainers must use their torch
     implementation: a device other than the CPU, a network without exactly two hidden layers, or
-    no kernel library (``SYMREWARD_NATIVE=0``, no C compiler). ``precision`` may be "auto"."""
+    no kernel library (``SYMREWARD_NATIVE=0``, no C compiler). ``precision`` may be "auto".
+    ``agent_steps`` False: torch's bmm for the hidden matmuls even where an agent-by-agent path
+    applies (``implementation="bmm"``)."""
     if net.flat.device.type != "cpu" or len(net.sizes) != 4:
         return None
     lib = kernels()
@@ -439,7 +473,8 @@ def make_fused_trainer(net: StackedMLP, *, nets_per_agent: int, precision: str, 
         return None
     return FusedMLPTrainer(net, nets_per_agent=nets_per_agent, kernels=lib,
                            precision=resolve_precision(precision), betas=betas, eps=eps,
-                           batch_rows=batch_rows, weight_decay=weight_decay)
+                           batch_rows=batch_rows if agent_steps else None,
+                           weight_decay=weight_decay)
 
 
 #: The batched environments (``EnvSpec.env_class``) that the rollout kernel steps itself
@@ -469,8 +504,11 @@ def describe_implementation(device: str | torch.device, precision: str = "auto",
                             ) -> dict[str, str]:
     """What the trainers run with these settings, for reports and provenance:
     ``{"kernels": "fused C" | "torch", "precision": "bf16" | "fp32", ["amx": "yes" | "no"],
-    ["why": reason the kernels are not used]}``. ``env``: the environment's name or spec
-    (None: CartPole)."""
+    ["agent_steps": how a training step runs agent by agent, or why not], ["why": reason the
+    kernels are not used]}``. ``agent_steps`` holds where the networks have the standard sizes
+    (``abi.is_standard``: I -> 64 -> 64 -> O) and the minibatch rows fit the path (a multiple
+    of 32 for AMX, of 4 for fp32); other networks train on torch's bmm. ``env``: the
+    environment's name or spec (None: CartPole)."""
     from symreward.native import build_error
 
     refusal = fused_refusal(env) if implementation == "auto" else None
@@ -482,5 +520,15 @@ def describe_implementation(device: str | torch.device, precision: str = "auto",
         why = build_error() if on_cpu and implementation == "auto" else None
         return {"kernels": "torch", "precision": "fp32", **({"why": why} if why else {})}
     resolved = resolve_precision(precision)
-    return {"kernels": "fused C", "precision": resolved,
-            "amx": "yes" if resolved == "bf16" and lib.has_amx else "no"}
+    amx = resolved == "bf16" and lib.has_amx
+    if implementation == "bmm":
+        steps = "no (torch bmm for the hidden matmuls, implementation=bmm)"
+    elif amx:
+        steps = "AMX tiles"
+    elif resolved == "fp32" and lib.has_f32_fma:
+        steps = "fp32 FMA microkernels (AVX2)"
+    else:
+        steps = ("no (bf16 without AMX: torch bmm)" if resolved == "bf16"
+                 else "no (no AVX2/FMA build: torch bmm)")
+    return {"kernels": "fused C", "precision": resolved, "amx": "yes" if amx else "no",
+            "agent_steps": steps}

@@ -29,7 +29,9 @@ def train_population(algo: Literal["ppo", "dqn"], agents: Sequence[AgentSpec], *
             the small batched matmuls here run slower with more threads, and collapse when the
             cores are shared (measured on the 2-vCPU reference machine). None leaves it alone.
         implementation: "auto" (fused C kernels on the CPU where they build, in the config's
-            ``precision``) or "torch" (the reference torch implementation, fp32).
+            ``precision``; agent by agent where the sizes allow), "bmm" (the fused kernels
+            with torch's bmm for the hidden matmuls, to compare) or "torch" (the reference
+            torch implementation, fp32).
         keep_params: put each agent's final network weights in ``TrainingResult.params``
             (PPO: actor and critic; DQN: the online Q-network), e.g. to save the agents.
 

@@ -134,12 +134,14 @@ def train_ppo(agents: Sequence[AgentSpec], config: PPOConfig, *, device: str | t
     ``num_threads``: torch threads while training (see ``train_population``).
     ``keep_params``: put each agent's final weights in ``TrainingResult.params``.
     ``implementation``: "auto" (the fused CPU kernels where they apply, see
-    :func:`symreward.rl.ppo_impl.make_ppo_impl`) or "torch" (the reference torch code).
+    :func:`symreward.rl.ppo_impl.make_ppo_impl`), "bmm" (the fused kernels with torch's bmm for
+    the hidden matmuls, never agent by agent) or "torch" (the reference torch code).
     """
     device = torch.device(device)
+    _check_implementation(implementation)
     with torch_threads(num_threads), torch.inference_mode():
         return _train(agents, config, device, progress, shaping, agent_group, keep_params,
-                      _check_implementation(implementation))
+                      implementation)
 
 
 @dataclass
@@ -168,20 +170,21 @@ class _PPORun:
 
 def _setup(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
            shaping: PopulationShaping | None, agent_group: int | None,
-           use_fused: bool) -> _PPORun:
+           implementation: str) -> _PPORun:
     """Build everything the training loop of :func:`_train` reads, up to the first
     observations (the initial reset, from the agents' ``init_reset`` streams)."""
     K, E, T = len(agents), cfg.num_envs, cfg.num_steps
     seeds = [a.seed for a in agents]
     spec = agents_spec(agents)
     D, A = spec.obs_dim, spec.num_actions
-    use_fused = use_fused_for(spec, use_fused)
+    use_fused = use_fused_for(spec, implementation != "torch")
     if shaping is None:
         shaping = PopulationShaping([a.shaping for a in agents], device=device, env=spec)
     env = spec.make_env([a.env for a in agents for _ in range(E)], device=device)
     streams = AgentStreams(seeds, device=device)
     net = build_ppo_net(seeds, cfg, device=device, obs_dim=D, n_actions=A)
-    impl = make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=agent_group)
+    impl = make_ppo_impl(net, cfg, use_fused=use_fused, agent_group=agent_group,
+                         agent_steps=implementation == "auto")
     tracker = EpisodeTracker(K, E, device=device)
     buf = RolloutBuffers(T + 1, K, E, logits=True, device=device,  # + the bootstrap obs
                          obs_dim=D, n_actions=A)
@@ -215,10 +218,10 @@ def _setup(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
 def _train(agents: Sequence[AgentSpec], cfg: PPOConfig, device: torch.device,
            progress: Callable[[int, int], None] | None,
            shaping: PopulationShaping | None, agent_group: int | None,
-           keep_params: bool, use_fused: bool) -> list[TrainingResult]:
+           keep_params: bool, implementation: str) -> list[TrainingResult]:
     """The PPO training of :func:`train_ppo`: setup, the loop of rollouts and updates, results."""
     K, E, T, N = len(agents), cfg.num_envs, cfg.num_steps, cfg.batch_size
-    run = _setup(agents, cfg, device, shaping, agent_group, use_fused)
+    run = _setup(agents, cfg, device, shaping, agent_group, implementation)
     spec, env, streams, impl, buf = run.spec, run.env, run.streams, run.impl, run.buf
     shaping, tracker, norm, obs_norm = run.shaping, run.tracker, run.norm, run.obs_norm
     evaluator, vl_all, en_all, norm_all = run.evaluator, run.vl_all, run.en_all, run.norm_all

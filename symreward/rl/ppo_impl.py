@@ -6,8 +6,9 @@ everything that depends on *how* the networks run lives here, behind :class:`PPO
 * :class:`TorchPPO`: the reference, plain torch (any device, any network size);
 * :class:`FusedPPO`: the fused C kernels around torch's bmm (CPU, two hidden layers), minibatch
   by minibatch, group of agents by group of agents;
-* :class:`AmxPPO`: the fused C kernels with the hidden matmuls on AMX tiles; one C call runs the
-  whole update phase agent by agent.
+* :class:`AgentStepPPO`: the fused C kernels, one C call for the whole update phase agent by
+  agent, the hidden matmuls on AMX tiles (bf16) or by the fp32 FMA microkernels
+  (``FusedMLPTrainer.agent_steps``).
 
 :func:`make_ppo_impl` picks one from (implementation, precision, device, sizes), once. All three
 run the same arithmetic up to the rounding of the hidden matmuls (tests/test_rl_fused.py and
@@ -33,7 +34,8 @@ if TYPE_CHECKING:
     from symreward.rl.config import PPOConfig
     from symreward.rl.normalize import Normalizer
 
-__all__ = ["PPOImpl", "TorchPPO", "FusedPPO", "AmxPPO", "make_ppo_impl", "ppo_minibatch_grads",
+__all__ = ["PPOImpl", "TorchPPO", "FusedPPO", "AgentStepPPO", "make_ppo_impl",
+           "ppo_minibatch_grads",
            "kernel_coef", "value_loss_scale", "UPDATE_COLS"]
 
 OBS_DIM = 4
@@ -78,19 +80,21 @@ class PPOImpl(Protocol):
 
 
 def make_ppo_impl(net: StackedMLP, cfg: PPOConfig, *, use_fused: bool,
-                  agent_group: int | None) -> PPOImpl:
+                  agent_group: int | None, agent_steps: bool = True) -> PPOImpl:
     """The implementation for ``net`` and ``cfg``: AMX or bmm fused kernels where
     :func:`symreward.rl.fused.make_fused_trainer` applies (and ``use_fused``), else torch.
-    ``agent_group``: agents per block of the update (a speed knob only; None = all)."""
+    ``agent_group``: agents per block of the update (a speed knob only; None = all).
+    ``agent_steps`` False: the bmm kernels even where an agent-by-agent path applies."""
     fused = (make_fused_trainer(net, nets_per_agent=2, precision=cfg.precision, eps=cfg.adam_eps,
-                                batch_rows=cfg.minibatch_size, weight_decay=cfg.weight_decay)
+                                batch_rows=cfg.minibatch_size, weight_decay=cfg.weight_decay,
+                                agent_steps=agent_steps)
              if use_fused else None)
     n_agents = net.n // 2
     group = n_agents if agent_group is None else max(1, int(agent_group))
     if fused is None:
         return TorchPPO(net, cfg, group)
-    if fused.amx:
-        return AmxPPO(fused, cfg)
+    if fused.agent_steps is not None:
+        return AgentStepPPO(fused, cfg)
     return FusedPPO(fused, cfg, group)
 
 
@@ -333,9 +337,9 @@ class FusedPPO(_FusedRollout):
         return v_sum / n_mb, e_sum / n_mb
 
 
-class AmxPPO(_FusedRollout):
-    """Fused C kernels on AMX tiles: the whole update phase of all agents in one C call, agent
-    by agent (:meth:`FusedMLPTrainer.ppo_update`), so one gather serves every agent."""
+class AgentStepPPO(_FusedRollout):
+    """Fused C kernels agent by agent (AMX tiles or fp32 FMA): the whole update phase of all
+    agents in one C call, agent by agent (:meth:`FusedMLPTrainer.ppo_update`), so one gather serves every agent."""
 
     def update(self, data: Tensor, perm: Tensor, *, lr: float, first_step: int
                ) -> tuple[Tensor, Tensor]:
