@@ -77,7 +77,18 @@ zoo() {  # issue 24: unshaped PPO and DQN at the RL Zoo's settings and budgets, 
     [ -f "$DIR/zoo/$1_$2/config.json" ] || symreward train --env "$1" --algo "$2" --seeds 0-9 \
       --steps "$3" --eval-every "$3" --eval-episodes 100 --out "$DIR/zoo/$1_$2" --json > /dev/null
   done
-  python artifacts/zoo_table.py "$DIR/zoo" --out "$OUT/zoo" --commit "$(git rev-parse --short HEAD)"
+  # MountainCar DQN against Stable-Baselines3 itself (issue 24: where we fall short, find out
+  # why): ours with SB3's smooth L1 loss and clipping at norm 10 (commit 18b88cd, 15.6 min), and
+  # SB3 2.9.2's own DQN at the same settings (needs `pip install stable-baselines3`; ~6 min a
+  # seed), each on one core, 2026-12-22.
+  [ -f "$DIR/zoo/sb3like/MountainCar-v0_dqn/config.json" ] || symreward train \
+    --env MountainCar-v0 --algo dqn --seeds 0-9 --steps 120000 --eval-every 120000 \
+    --eval-episodes 100 --set training.dqn.td_loss=smooth_l1 --set training.dqn.max_grad_norm=10 \
+    --out "$DIR/zoo/sb3like/MountainCar-v0_dqn" --json > /dev/null
+  python artifacts/zoo_sb3.py MountainCar-v0 --seeds 0-9 --out "$DIR/zoo/sb3"
+  python artifacts/zoo_table.py "$DIR/zoo" --out "$OUT/zoo" --commit "$(git rev-parse --short HEAD)" \
+    --sb3 "$DIR/zoo/sb3/MountainCar-v0_dqn_sb3.json" --sb3-like "$DIR/zoo/sb3like/MountainCar-v0_dqn" \
+    --sb3-like-commit "$(git rev-parse --short HEAD)"
 }
 budgets() {  # issue 24: the fitness budgets with signal (artifacts/signal_budgets.py), 5 seeds per
   # arm; resumes cell by cell. PPO ~3 min per env, DQN 15-25 min per env, one core.

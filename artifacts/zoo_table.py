@@ -8,7 +8,9 @@ episodes per seed at the end of training; see ``artifacts/reproduce.sh``'s zoo s
     python artifacts/zoo_table.py DIR [--out artifacts/zoo]
 
 prints the table and, with ``--out``, writes ``table.md`` and ``summary.json`` (per seed the
-mean return of its 100 episodes, the configs' provenance).
+mean return of its 100 episodes, the configs' provenance). ``--sb3 FILE ...``: outputs of
+``artifacts/zoo_sb3.py`` (Stable-Baselines3's own DQN at the same settings on this machine),
+tabled beside ours in ``sb3.md``.
 
 The Zoo's figures: ``benchmark.md`` of DLR-RM/rl-baselines3-zoo (snapshot of 2026-04-23,
 version 2.9.0a2), one trained agent per entry evaluated deterministically over about 150,000
@@ -75,24 +77,78 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def sb3_row(path: Path) -> dict[str, Any]:
+    """A row of :func:`row`'s figures from an ``artifacts/zoo_sb3.py`` output: Stable-Baselines3's
+    own DQN at the same settings, per seed the mean of 100 deterministic episodes."""
+    data = json.loads(path.read_text())
+    means = np.array([s["mean_return"] for s in data["seeds"]])
+    zoo_mean, zoo_std, zoo_steps, _ = ZOO[(data["env"], data["algo"])]
+    return {"env": data["env"], "algo": data["algo"], "library": "stable-baselines3 "
+            + data["versions"]["stable-baselines3"], "steps": data["seeds"][0]["steps"],
+            "median": float(np.median(means)), "min": float(means.min()),
+            "max": float(means.max()), "seeds": int(means.size),
+            "within_zoo": int(np.sum(means >= zoo_mean - zoo_std)),
+            "solved": int(np.sum(means >= THRESHOLD[data["env"]])),
+            "threshold": THRESHOLD[data["env"]],
+            "per_seed": [s["mean_return"] for s in data["seeds"]]}
+
+
+#: what sets each kind of row of sb3.md apart
+OURS = "symreward (its MSE TD loss, no clipping: the env layer)"
+OURS_SB3_LIKE = "symreward with SB3's smooth L1 TD loss and clipping at norm 10"
+
+
+def sb3_markdown(ours: list[dict[str, Any]], sb3: list[dict[str, Any]],
+                 sb3_like: list[dict[str, Any]] = ()) -> str:
+    """Ours (and ours with SB3's loss and clipping) beside Stable-Baselines3's at the same
+    settings, for the cells SB3 was run on."""
+    out = ["| env | algo | trainer | seeds | median seed (min, max) | "
+           "seeds within the Zoo's mean - 1 std | seeds at gymnasium's threshold |",
+           "|---|---|---|---|---|---|---|"]
+    for s in sb3:
+        same = lambda rows: [o for o in rows if (o["env"], o["algo"]) == (s["env"], s["algo"])]
+        for r, name in ([(o, OURS) for o in same(ours)] + [(o, OURS_SB3_LIKE)
+                        for o in same(sb3_like)] + [(s, s["library"])]):
+            out.append(f"| {r['env']} | {r['algo']} | {name} | {r['seeds']} | "
+                       f"{r['median']:.1f} ({r['min']:.1f}, {r['max']:.1f}) | "
+                       f"{r['within_zoo']}/{r['seeds']} | {r['solved']}/{r['seeds']} |")
+    return "\n".join(out) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", type=Path)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--commit", default=None,
                         help="the commit the runs were made with (recorded in summary.json)")
+    parser.add_argument("--sb3", type=Path, nargs="*", default=[],
+                        help="artifacts/zoo_sb3.py outputs: SB3's own runs, tabled beside ours "
+                             "(sb3.md)")
+    parser.add_argument("--sb3-like", type=Path, nargs="*", default=[],
+                        help="run directories of ours trained with SB3's DQN loss and clipping "
+                             "(--set training.dqn.td_loss=smooth_l1 --set "
+                             "training.dqn.max_grad_norm=10), tabled in sb3.md")
+    parser.add_argument("--sb3-like-commit", default=None,
+                        help="the commit the --sb3-like runs were made with")
     args = parser.parse_args()
     cells = [cell(args.runs / f"{env}_{algo}") for env, algo in ZOO
              if (args.runs / f"{env}_{algo}" / "config.json").exists()]
     rows = [row(c) for c in cells]
     text = markdown(rows)
     print(text, end="")
+    sb3 = [sb3_row(p) for p in args.sb3]
+    sb3_like = [row(cell(d)) for d in args.sb3_like]
+    if sb3:
+        print(sb3_markdown(rows, sb3, sb3_like), end="")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table.md").write_text(text)
+        if sb3:
+            (args.out / "sb3.md").write_text(sb3_markdown(rows, sb3, sb3_like))
         (args.out / "summary.json").write_text(json.dumps(
             {"source": "rl-baselines3-zoo benchmark.md (2026-04-23, 2.9.0a2)",
-             "commit": args.commit, "rows": rows,
+             "commit": args.commit, "rows": rows, "sb3_rows": sb3, "sb3_like_rows": sb3_like,
+             "sb3_like_commit": args.sb3_like_commit,
              "cells": cells}, indent=1) + "\n")
 
 

@@ -136,3 +136,9 @@ def test_readme_quotes_the_zoo_table_as_exported() -> None:
     summary = json.loads((ROOT / "artifacts" / "zoo" / "summary.json").read_text())
     assert table in README.read_text()
     assert len(summary["rows"]) == 4 and table.count("\n") == 2 + len(summary["rows"])
+    # ours beside Stable-Baselines3's own DQN at the same settings (artifacts/zoo_sb3.py)
+    sb3 = (ROOT / "artifacts" / "zoo" / "sb3.md").read_text()
+    assert sb3 in README.read_text()
+    # per SB3 cell three rows: ours, ours with SB3's loss and clipping, SB3's
+    assert summary["sb3_rows"] and len(summary["sb3_like_rows"]) == len(summary["sb3_rows"])
+    assert sb3.count("\n") == 2 + 3 * len(summary["sb3_rows"])

@@ -55,7 +55,9 @@ CARTPOLE = EnvSpec(
 #: learning_starts 1000, gamma 0.98, target_update_interval 600 env steps (= 37.5 trains at
 #: train_freq 16; 38 trains here, ours count trains), train_freq 16, gradient_steps 8,
 #: exploration_fraction 0.2, exploration_final_eps 0.07, net_arch [256, 256].
-#: tests/test_envs_zoo_layers.py compares these with the Zoo's files.
+#: tests/test_envs_zoo_layers.py compares these with the Zoo's files. Not carried: SB3's DQN
+#: loss and clipping (smooth L1, norm 10; ``training.dqn.td_loss``, ``max_grad_norm``): with
+#: them our DQN here scores as SB3's own does, without them better (artifacts/zoo/sb3.md).
 _MOUNTAINCAR_LAYER = MappingProxyType({
     "training.ppo.num_envs": 16, "training.ppo.num_steps": 16, "training.ppo.num_minibatches": 4,
     "training.ppo.update_epochs": 4, "training.ppo.gamma": 0.99, "training.ppo.gae_lambda": 0.98,
