@@ -178,13 +178,13 @@ def _echo_generation(ctx: ExperimentContext, group: str, rep: Any) -> None:
 def arm_config(exp: Experiment, algo: str, arm: Arm, rl: Any) -> dict[str, Any]:
     """What a ``train`` arm stores as its config (and what resume compares): the
     :func:`symreward.training.storing.training_record` every training stores, with the
-    experiment's keys. Always the experiment, algo, env, shaping, seeds (``final_seed_base + i``) and rl hyperparameters, and
-    for B, C and D ``paired_by_seed``; ``preset`` where the experiment has one; ``env_spec``
-    outside CartPole; ``source``, ``shaping_mode`` (not additive), ``shaping_clip`` and
-    ``control`` where they apply. Resume compares the whole dict, so an arm stored before
-    ``paired_by_seed``, ``preset`` and the 42 + i seeds existed does not compare equal and
-    ``--resume`` refuses its store (by its seeds already in
-    :func:`symreward.experiments.runner._refuse_other_design`)."""
+    experiment's keys. Always the experiment, algo, env, shaping, seeds
+    (``final_seed_base + i``) and rl hyperparameters, and for B, C and D ``paired_by_seed``;
+    ``preset`` where the experiment has one; ``env_spec`` outside CartPole; ``source``,
+    ``shaping_mode`` (not additive), ``shaping_clip`` and ``control`` where they apply.
+    Resume compares the whole dict, so an arm stored before ``paired_by_seed``, ``preset`` and
+    the 42 + i seeds existed does not compare equal and ``--resume`` refuses its store (by its
+    seeds already in :func:`symreward.experiments.runner._refuse_other_design`)."""
     from symreward.envs.spec import env_spec
     from symreward.rl import config_to_dict
     from symreward.training.storing import training_record
