@@ -53,16 +53,22 @@ def cell(folder: Path) -> dict[str, Any]:
             "implementation": config["implementation"], "config": config["config"]}
 
 
+def seed_figures(env: str, algo: str, seeds: list[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of one cell's per-seed mean returns (``seeds``: dicts with
+    ``mean_return``) against the Zoo's agent and gymnasium's threshold."""
+    means = np.array([s["mean_return"] for s in seeds])
+    zoo_mean, zoo_std, _, _ = ZOO[(env, algo)]
+    return {"median": float(np.median(means)), "mean": float(means.mean()),
+            "min": float(means.min()), "max": float(means.max()), "seeds": int(means.size),
+            "within_zoo": int(np.sum(means >= zoo_mean - zoo_std)),
+            "solved": int(np.sum(means >= THRESHOLD[env])), "threshold": THRESHOLD[env]}
+
+
 def row(c: dict[str, Any]) -> dict[str, Any]:
-    means = np.array([s["mean_return"] for s in c["seeds"]])
     zoo_mean, zoo_std, zoo_steps, _ = ZOO[(c["env"], c["algo"])]
     return {"env": c["env"], "algo": c["algo"], "steps": c["steps"], "zoo_steps": zoo_steps,
-            "zoo": f"{zoo_mean:.1f} +- {zoo_std:.1f}", "median": float(np.median(means)),
-            "mean": float(means.mean()), "min": float(means.min()), "max": float(means.max()),
-            "seeds": int(means.size),
-            "within_zoo": int(np.sum(means >= zoo_mean - zoo_std)),
-            "solved": int(np.sum(means >= THRESHOLD[c["env"]])),
-            "threshold": THRESHOLD[c["env"]], "wall_time_s": c["wall_time_s"]}
+            "zoo": f"{zoo_mean:.1f} +- {zoo_std:.1f}",
+            **seed_figures(c["env"], c["algo"], c["seeds"]), "wall_time_s": c["wall_time_s"]}
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -81,15 +87,9 @@ def sb3_row(path: Path) -> dict[str, Any]:
     """A row of :func:`row`'s figures from an ``artifacts/zoo_sb3.py`` output: Stable-Baselines3's
     own DQN at the same settings, per seed the mean of 100 deterministic episodes."""
     data = json.loads(path.read_text())
-    means = np.array([s["mean_return"] for s in data["seeds"]])
-    zoo_mean, zoo_std, zoo_steps, _ = ZOO[(data["env"], data["algo"])]
     return {"env": data["env"], "algo": data["algo"], "library": "stable-baselines3 "
             + data["versions"]["stable-baselines3"], "steps": data["seeds"][0]["steps"],
-            "median": float(np.median(means)), "min": float(means.min()),
-            "max": float(means.max()), "seeds": int(means.size),
-            "within_zoo": int(np.sum(means >= zoo_mean - zoo_std)),
-            "solved": int(np.sum(means >= THRESHOLD[data["env"]])),
-            "threshold": THRESHOLD[data["env"]],
+            **seed_figures(data["env"], data["algo"], data["seeds"]),
             "per_seed": [s["mean_return"] for s in data["seeds"]]}
 
 
@@ -106,9 +106,11 @@ def sb3_markdown(ours: list[dict[str, Any]], sb3: list[dict[str, Any]],
            "seeds within the Zoo's mean - 1 std | seeds at gymnasium's threshold |",
            "|---|---|---|---|---|---|---|"]
     for s in sb3:
-        same = lambda rows: [o for o in rows if (o["env"], o["algo"]) == (s["env"], s["algo"])]
-        for r, name in ([(o, OURS) for o in same(ours)] + [(o, OURS_SB3_LIKE)
-                        for o in same(sb3_like)] + [(s, s["library"])]):
+        cell = (s["env"], s["algo"])
+        named = ([(o, OURS) for o in ours if (o["env"], o["algo"]) == cell]
+                 + [(o, OURS_SB3_LIKE) for o in sb3_like if (o["env"], o["algo"]) == cell]
+                 + [(s, s["library"])])
+        for r, name in named:
             out.append(f"| {r['env']} | {r['algo']} | {name} | {r['seeds']} | "
                        f"{r['median']:.1f} ({r['min']:.1f}, {r['max']:.1f}) | "
                        f"{r['within_zoo']}/{r['seeds']} | {r['solved']}/{r['seeds']} |")
