@@ -56,6 +56,7 @@ def learning_curve_figures(
             bands[g] = (grid, mean, low, high)
         counts = {g: int((rows["group_label"] == g).sum()) for g in groups}
         spacing = float(grid[1] - grid[0]) if grid.size > 1 else 0.0
+        band = f"95% percentile bootstrap CI of the mean over the runs ({n_resamples} resamples)"
         written.append(figures.learning_curves(
             bands, directory / f"learning_curves_{slug(family)}.png",
             title=f"learning curves ({TRAILING}): {family}", counts=counts,
@@ -63,8 +64,7 @@ def learning_curve_figures(
                     if spec.measure == "length" else
                     "mean episode return of the last 100 training episodes (unshaped)"),
             threshold=spec.threshold,
-            band=f"95% percentile bootstrap CI of the mean over the runs "
-                 f"({n_resamples} resamples)",
+            band=band,
             note=f"curves Gaussian-smoothed: sigma = {sigma:g} grid points "
                  f"= {sigma * spacing:,.0f} steps, {points} points"))
         evals = _eval_bands(rows, groups, grid, n_resamples=n_resamples, seed=seed,
@@ -77,8 +77,7 @@ def learning_curve_figures(
                         if spec.measure == "length" else
                         "mean episode return of the greedy evaluation episodes"),
                 threshold=spec.threshold,
-                band=f"95% percentile bootstrap CI of the mean over the runs "
-                     f"({n_resamples} resamples)",
+                band=band,
                 note="not smoothed: the latest evaluation at each step"))
     return written
 

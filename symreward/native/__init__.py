@@ -67,6 +67,18 @@ def _amx_ok(rc: int) -> None:
         raise RuntimeError("AMX tiles are not available in this process (arch_prctl refused)")
 
 
+def _update_minibatches(data: Tensor, minibatches: int, width: int) -> tuple[int, int]:
+    """(K, M) of a whole update phase's data (K, minibatches * M, width): float32, contiguous
+    rows, split into ``minibatches`` minibatches of M rows each."""
+    _check(data, torch.float32)
+    _check_rows(data, width, "data")
+    K, rows = data.shape[0], data.shape[1]
+    if minibatches < 1 or rows % minibatches:
+        raise ValueError(f"data must be (K, minibatches * M, {width}): {rows} rows do not "
+                         f"split into {minibatches} minibatches")
+    return K, rows // minibatches
+
+
 def _f32_ok(rc: int) -> None:
     if rc == -2:
         raise ValueError("the fp32 steps take the standard sizes only (see abi.is_standard)")
@@ -288,15 +300,9 @@ class Kernels:
         """A whole PPO update of agents a0.., agent by agent: data (K, minibatches * M,
         ppo_row(I)) contiguous, minibatch i = rows [i M, (i + 1) M), Adam steps hyper.step + i.
         stats (K, minibatches, 3), norms (K, minibatches)."""
-        _check(data, torch.float32)
-        width = ppo_row(params.sizes[0])
-        _check_rows(data, width, "data")
-        K, rows = data.shape[0], data.shape[1]
-        if minibatches < 1 or rows % minibatches:
-            raise ValueError(f"data must be (K, minibatches * M, {width}): {rows} rows do not "
-                             f"split into {minibatches} minibatches")
+        K, M = _update_minibatches(data, minibatches, ppo_row(params.sizes[0]))
         t = self._trainer(params, grad, m, v, W2b=W2b, W2v=W2v, W2tv=W2tv)
-        b = self._amx_batch(a0, data, rows // minibatches, ws, stats, norms, K * minibatches, 3)
+        b = self._amx_batch(a0, data, M, ws, stats, norms, K * minibatches, 3)
         _amx_ok(self.lib.ppo_update_amx(ctypes.byref(t), ctypes.byref(b), minibatches,
                                         ctypes.byref(coef), ctypes.byref(hyper)))
 
@@ -336,14 +342,9 @@ class Kernels:
                        hyper: abi.Adam, W2t: Tensor, ws: Tensor, stats: Tensor,
                        norms: Tensor) -> None:
         """A whole PPO update phase of agents a0.. in fp32, as :meth:`ppo_update_amx`."""
-        _check(data, torch.float32)
-        _check_rows(data, ppo_row(params.sizes[0]), "data")
-        K, rows = data.shape[0], data.shape[1]
-        if minibatches < 1 or rows % minibatches:
-            raise ValueError(f"{rows} rows per agent do not split into {minibatches} minibatches")
+        K, M = _update_minibatches(data, minibatches, ppo_row(params.sizes[0]))
         t = self._trainer(params, grad, m, v, W2t=W2t)
-        b = self._amx_batch(a0, data, rows // minibatches, ws, stats, norms, K * minibatches, 3,
-                            multiple=4)
+        b = self._amx_batch(a0, data, M, ws, stats, norms, K * minibatches, 3, multiple=4)
         _f32_ok(self.lib.ppo_update_f32(ctypes.byref(t), ctypes.byref(b), minibatches,
                                         ctypes.byref(coef), ctypes.byref(hyper)))
 
